@@ -1,0 +1,161 @@
+"""The gymnasium environment shared by all cyclic tasks.
+
+Observations (selected by `obs_type`, like gym-aloha):
+    "state":        agent_pos (14) and ee_pose (16)
+    "pixels":       + pixels: {"head": H x W x 3 uint8}
+    "point_cloud":  + point_cloud: (n_points, 6) float32, world-frame xyz (m) and rgb in [0, 1]
+    "all":          pixels and point_cloud
+Action: 14-D absolute joint targets [left joint1..6, left gripper, right joint1..6, right gripper],
+gripper = finger travel in metres (0 closed .. 0.04 open).
+
+`reset(seed=s, options={"target_cycles": N})` commands N cycles (default: drawn from the seed in
+1..max_cycles). `step` info has target_cycles, cycles_done (live, from the physical detector),
+is_success, and at the end of an episode its `cycle_report`. The episode terminates when the task's end
+condition holds; success = end condition AND counted cycles == N AND the object was never dropped.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from gym_cyclemanip.camera import RGBDCamera
+from gym_cyclemanip.counting import CycleReport
+from gym_cyclemanip.instructions import make_instruction
+from gym_cyclemanip.piper import GRIPPER_MAX
+from gym_cyclemanip.scene import CONTROL_HZ, HEAD_CAMERA, TABLE_Z, build_scene
+from gym_cyclemanip.tasks import TASKS
+from gym_cyclemanip.workcell import EE_NAMES, JOINT_NAMES, Workcell, home_joint_vector
+
+OBS_TYPES = ("state", "pixels", "point_cloud", "all")
+
+
+class CycleManipEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+
+    def __init__(self, task: str, obs_type: str = "state", render_mode: str | None = "rgb_array",
+                 image_size: int | tuple[int, int] = 224, n_points: int = 1024, min_cycles: int = 1,
+                 max_cycles: int = 8):
+        if task not in TASKS:
+            raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
+        if obs_type not in OBS_TYPES:
+            raise ValueError(f"unknown obs_type {obs_type!r}; choose one of {OBS_TYPES}")
+        if not 1 <= min_cycles <= max_cycles:
+            raise ValueError(f"need 1 <= min_cycles <= max_cycles, got {min_cycles}..{max_cycles}")
+        self.task_cls = TASKS[task]
+        self.obs_type = obs_type
+        self.render_mode = render_mode
+        self.width, self.height = (image_size, image_size) if isinstance(image_size, int) else image_size
+        self.n_points = n_points
+        self.min_cycles, self.max_cycles = min_cycles, max_cycles
+        self.joint_names, self.ee_names = JOINT_NAMES, EE_NAMES
+
+        low = np.array([-2.687, 0, -3.05, -1.85, -1.3, -1.75, 0.0] * 2, dtype=np.float32)
+        high = np.array([2.687, 3.4, 0, 1.85, 1.3, 1.75, GRIPPER_MAX] * 2, dtype=np.float32)
+        self.action_space = spaces.Box(low, high, dtype=np.float32)
+        obs = {
+            "agent_pos": spaces.Box(-np.inf, np.inf, (14,), np.float64),
+            "ee_pose": spaces.Box(-np.inf, np.inf, (16,), np.float64),
+        }
+        if obs_type in ("pixels", "all"):
+            obs["pixels"] = spaces.Dict(
+                {"head": spaces.Box(0, 255, (self.height, self.width, 3), np.uint8)})
+        if obs_type in ("point_cloud", "all"):
+            obs["point_cloud"] = spaces.Box(-np.inf, np.inf, (n_points, 6), np.float32)
+        self.observation_space = spaces.Dict(obs)
+
+        self.wc: Workcell | None = None
+        self.cyclic_task = None  # the episode's task object (layout, detector, expert)
+        self.task = task  # LeRobot reads `task` and `task_description` through env.call
+        self._camera: RGBDCamera | None = None
+        self.target_cycles = 0
+        self.task_description = ""
+
+    # ---- gymnasium API -----------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        rng = self.np_random
+        options = options or {}
+        n = options.get("target_cycles")
+        if n is None:
+            n = int(rng.integers(self.min_cycles, self.max_cycles + 1))
+        elif isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise ValueError(f"target_cycles must be an integer >= 1, got {n!r}")
+        self.target_cycles = int(n)
+        self.cyclic_task = self.task_cls(rng)
+        model = build_scene(self.cyclic_task.add_objects, self.width, self.height)
+        if self._camera is not None:
+            self._camera.close()
+            self._camera = None
+        self.wc = Workcell(model)
+        self.wc.set_joint_vector(home_joint_vector())
+        self.cyclic_task.bind(self.wc)
+        self._pc_rng = np.random.default_rng(rng.integers(2**63))
+        self.task_description = make_instruction(self.cyclic_task.templates, self.target_cycles, rng,
+                                                 self.cyclic_task.side)
+        self._done = False
+        return self._observation(), self._info()
+
+    def step(self, action):
+        if self.wc is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (14,):
+            raise ValueError(f"action must have 14 values [L6, Lgrip, R6, Rgrip], got shape {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action contains NaN or inf: {action}")
+        self.wc.step(action, self.cyclic_task.on_substep)
+        self.cyclic_task.on_control_step()
+        terminated = bool(self.cyclic_task.end_condition_met)
+        info = self._info()
+        if terminated:
+            info["cycle_report"] = self.cycle_report().to_dict()
+        return self._observation(), 0.0, terminated, False, info
+
+    def render(self):
+        return self._cam().render_rgb(self.wc.data)
+
+    def close(self):
+        if self._camera is not None:
+            self._camera.close()
+            self._camera = None
+
+    # ---- helpers -----------------------------------------------------------------------------
+    def cycle_report(self) -> CycleReport:
+        """The evaluator's report for the episode so far (final once the episode ended)."""
+        return self.cyclic_task.report(self.target_cycles)
+
+    def expert(self):
+        """The scripted expert for the current episode (raises ExpertPlanningError if unplannable)."""
+        return self.cyclic_task.plan_expert(self.target_cycles)
+
+    def object_pose(self) -> np.ndarray:
+        return self.cyclic_task.object_pose()
+
+    def _cam(self) -> RGBDCamera:
+        if self._camera is None:
+            self._camera = RGBDCamera(self.wc.model, HEAD_CAMERA, self.width, self.height)
+        return self._camera
+
+    def _observation(self) -> dict:
+        obs = {"agent_pos": self.wc.joint_vector(), "ee_pose": self.wc.ee_pose()}
+        if self.obs_type == "state":
+            return obs
+        rgb, depth = self._cam().render(self.wc.data)
+        if self.obs_type in ("pixels", "all"):
+            obs["pixels"] = {"head": rgb}
+        if self.obs_type in ("point_cloud", "all"):
+            obs["point_cloud"] = self._cam().point_cloud(self.wc.data, rgb, depth, self.n_points,
+                                                         self._pc_rng, TABLE_Z)
+        return obs
+
+    def _info(self) -> dict:
+        done = self.cyclic_task.cycles_done
+        return {
+            "target_cycles": self.target_cycles,
+            "cycles_done": done,
+            "is_success": bool(self.cyclic_task.end_condition_met and done == self.target_cycles
+                               and not self.cyclic_task.dropped),
+            "task": self.task_description,
+        }

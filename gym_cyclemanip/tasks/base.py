@@ -1,0 +1,172 @@
+"""What every cyclic task shares: layout from the seed, the episode monitor (lifted, dropped, end
+condition) and the report. A concrete task adds its objects, its expert and its cycle detector.
+
+Life of a task object (one per episode):
+    task = Task(rng)                      # draws the layout (positions, sizes, which arm) from the seed
+    model = build_scene(task.add_objects) # compiled once per episode (sizes change with the seed)
+    task.bind(workcell)                   # places objects, looks up ids, resets the detectors
+    per control step: workcell.step(a, task.on_substep); task.on_control_step(step)
+    task.report(target)                   # CycleReport
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import ClassVar
+
+import mujoco
+import numpy as np
+
+from gym_cyclemanip.counting import CycleReport, failure_reason
+from gym_cyclemanip.expert import SegmentExpert
+from gym_cyclemanip.scene import ARM_X
+from gym_cyclemanip.workcell import Workcell
+
+LIFT_DETECT = 0.03  # the object counts as lifted once held and this far above where it rested
+DROP_HEIGHT = 0.02  # an unheld object this far above its rest height is falling or thrown
+DROP_STEPS = 2  # ...for this many control steps in a row (0.1 s; a 10 cm fall lasts 0.14 s)
+REST_SPEED_OBJECT = 0.05  # m/s
+REST_SPEED_ARM = 0.05  # rad/s, largest joint speed
+REST_HEIGHT = 0.02  # the object is back on the table when within this of its rest height
+REST_STEPS = 10  # the end condition must hold this many control steps in a row (0.5 s)
+TCP_CLEARANCE = 0.03  # after the release, the tcp must be this far above the object's top
+
+
+class CyclicTask(ABC):
+    name: ClassVar[str]  # snake_case, used by the CLI: "bottle_shaking"
+    gym_id: ClassVar[str]  # "BottleShaking-v0"
+    max_episode_steps: ClassVar[int]
+    templates: ClassVar[tuple[str, ...]]  # with {count} and optionally {arm}
+    object_body: ClassVar[str]  # the key object whose pose is recorded
+    counting_signal: ClassVar[str]  # one line for the docs
+    end_condition_text: ClassVar[str]
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+        self.side = "left" if rng.random() < 0.5 else "right"
+        self.sign = 1.0 if self.side == "left" else -1.0  # +x points from this arm toward the centre
+        self.base_x = -ARM_X if self.side == "left" else ARM_X
+        self.sample_layout(rng)
+
+    # ---- to implement per task ---------------------------------------------------------------
+    @abstractmethod
+    def sample_layout(self, rng: np.random.Generator) -> None:
+        """Draw positions and sizes from the seed and keep them as attributes."""
+
+    @abstractmethod
+    def add_objects(self, spec: mujoco.MjSpec) -> None:
+        """Add the task's bodies to the scene spec."""
+
+    @abstractmethod
+    def place_objects(self) -> None:
+        """Write the initial object poses into self.wc.data.qpos."""
+
+    @abstractmethod
+    def detector_substep(self) -> None:
+        """Per-physics-substep hook of the cycle detector (cheap!)."""
+
+    @abstractmethod
+    def detector_control_step(self, step: int) -> None:
+        """Per-control-step hook of the cycle detector."""
+
+    @property
+    @abstractmethod
+    def cycle_steps(self) -> list[int]:
+        """Control step at which each counted cycle was detected."""
+
+    @abstractmethod
+    def object_is_placed(self) -> tuple[bool, str]:
+        """Task-specific part of the end condition (e.g. the bottle stands upright)."""
+
+    @abstractmethod
+    def plan_expert(self, target_cycles: int) -> SegmentExpert:
+        """Plan the scripted demonstration for N cycles (may raise ExpertPlanningError)."""
+
+    def object_top_z(self) -> float:
+        """Highest point of the key object (world z), from its geoms' bounding boxes."""
+        d = self.wc.data
+        return float(max(d.geom_xpos[g][2] + self.wc.model.geom_rbound[g] for g in self.object_geoms))
+
+    # ---- shared machinery --------------------------------------------------------------------
+    @property
+    def cycles_done(self) -> int:
+        return len(self.cycle_steps)
+
+    def bind(self, wc: Workcell) -> None:
+        self.wc = wc
+        self.object_id = wc.model.body(self.object_body).id
+        self.object_geoms = [g for g in range(wc.model.ngeom) if wc.model.geom_bodyid[g] == self.object_id]
+        self.place_objects()
+        mujoco.mj_forward(wc.model, wc.data)
+        self.rest_z = float(wc.data.xpos[self.object_id][2])
+        self.lifted = False
+        self.dropped = False
+        self._unheld_high = 0
+        self._rest_count = 0
+        self.end_condition_met = False
+        self._end_why = "the object was never lifted"
+        self.step_count = 0
+
+    def object_pose(self) -> np.ndarray:
+        """Key object pose: position (3) and quaternion wxyz (4)."""
+        d = self.wc.data
+        return np.concatenate([d.xpos[self.object_id], d.xquat[self.object_id]])
+
+    def on_substep(self, _i: int) -> None:
+        self.detector_substep()
+
+    def on_control_step(self) -> None:
+        """Update the monitor after a control step; call after `wc.step`."""
+        self.step_count += 1
+        wc = self.wc
+        held = wc.held_by_any(self.object_geoms)
+        self.held = held
+        height = float(wc.data.xpos[self.object_id][2]) - self.rest_z
+        if held and height > LIFT_DETECT:
+            self.lifted = True
+        self._unheld_high = self._unheld_high + 1 if (self.lifted and not held and height > DROP_HEIGHT) else 0
+        if self._unheld_high >= DROP_STEPS:
+            self.dropped = True
+        self.detector_control_step(self.step_count)
+        ok, why = self._end_condition(held, height)
+        self._rest_count = self._rest_count + 1 if ok else 0
+        self._end_why = why
+        if self._rest_count >= REST_STEPS:
+            self.end_condition_met = True
+
+    def _end_condition(self, held: bool, height: float) -> tuple[bool, str]:
+        wc = self.wc
+        if not self.lifted:
+            return False, "the object was never lifted"
+        if held:
+            return False, "the object is still held"
+        if abs(height) > REST_HEIGHT:
+            return False, "the object is not back on the table"
+        speed = float(np.linalg.norm(wc.data.cvel[self.object_id][3:]))
+        if speed > REST_SPEED_OBJECT:
+            return False, "the object is still moving"
+        placed, why = self.object_is_placed()
+        if not placed:
+            return False, why
+        for side in wc.arms:
+            if wc.arm_speed(side) > REST_SPEED_ARM:
+                return False, f"the {side} arm is still moving"
+        if wc.tcp(self.side)[2] < self.object_top_z() + TCP_CLEARANCE:
+            return False, "the gripper has not withdrawn from the object"
+        return True, ""
+
+    def report(self, target_cycles: int) -> CycleReport:
+        counted = self.cycles_done
+        success = self.end_condition_met and counted == target_cycles and not self.dropped
+        return CycleReport(
+            task=self.name,
+            target_cycles=int(target_cycles),
+            counted_cycles=int(counted),
+            cycle_steps=[int(s) for s in self.cycle_steps],
+            end_condition_met=bool(self.end_condition_met),
+            success=bool(success),
+            steps=int(self.step_count),
+            failure=None if success else failure_reason(target_cycles, counted, self.end_condition_met,
+                                                        self.dropped, self._end_why),
+            details={"arm": self.side, "dropped": bool(self.dropped), "lifted": bool(self.lifted)},
+        )

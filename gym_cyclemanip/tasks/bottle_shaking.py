@@ -1,0 +1,164 @@
+"""Bottle shaking: one arm grasps a bottle, shakes it N times, sets it back down and withdraws.
+
+One shake = the bottle tips toward the arm while rising, then swings back upright while coming down
+(the reference shakes between two orientations too; the Piper's wrist reaches only one side tilted). It is counted from the bottle's pose only: the horizontal
+components of its long axis, projected on their principal direction, give a signed tilt whose peaks
+(prominence >= SHAKE_PROMINENCE, about 10 degrees of swing) are the shakes. Lifting and setting the
+bottle down keep it upright, so they never count; tremor stays far below the prominence.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from gym_cyclemanip.counting import PeakCounter, principal_projection
+from gym_cyclemanip.expert import ExpertPlanningError, Segment, SegmentExpert
+from gym_cyclemanip.ik import top_down_rotation
+from gym_cyclemanip.piper import GRIPPER_MAX
+from gym_cyclemanip.scene import TABLE_Z
+from gym_cyclemanip.tasks.base import CyclicTask
+from gym_cyclemanip.workcell import HOME_ARM_Q, home_joint_vector
+
+SHAKE_LIFT = 0.10  # the bottle is lifted this far before shaking
+SHAKE_TILT = np.deg2rad(28)  # the expert tips the bottle this far (toward its arm) on each shake
+SHAKE_RISE = 0.04  # ...while raising it this much; the second half brings it back upright and down
+SHAKE_PROMINENCE = 0.18  # in units of sin(tilt) (~10 degrees); the expert's shake gives ~0.47
+HALF_SHAKE_STEPS = 8  # 0.4 s: one shake lasts 0.8 s at 20 Hz
+MAX_TILT_UPRIGHT = np.deg2rad(15)
+
+
+def _rot_x(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+class BottleShaking(CyclicTask):
+    name = "bottle_shaking"
+    gym_id = "BottleShaking-v0"
+    max_episode_steps = 420  # ~1.5 x the expert's 282 steps at N = 8
+    object_body = "bottle"
+    templates = (
+        "shake the bottle {count}",
+        "pick up the bottle and shake it {count}",
+        "use the {arm} arm to grab the bottle and shake it {count}, then put it back",
+        "grab the bottle, give it a shake {count} and set it down",
+        "shake the bottle {count} and place it back on the table",
+    )
+    counting_signal = "peaks of the bottle's signed tilt (principal direction of its axis' horizontal part)"
+    end_condition_text = ("the bottle was lifted, is released, stands upright (< 15 deg) at rest on the "
+                          "table, both arms are still and the gripper is above the bottle")
+
+    def sample_layout(self, rng: np.random.Generator) -> None:
+        self.radius = float(rng.uniform(0.02, 0.026))
+        self.height = float(rng.uniform(0.12, 0.16))
+        self.mass = float(rng.uniform(0.2, 0.35))
+        self.xy = np.array([self.base_x + self.sign * rng.uniform(-0.02, 0.12), rng.uniform(-0.14, -0.02)])
+        self.yaw = float(rng.uniform(-np.pi, np.pi))
+
+    def add_objects(self, spec: mujoco.MjSpec) -> None:
+        body = spec.worldbody.add_body(name="bottle", pos=[0, 0, 1])
+        body.add_freejoint(name="bottle_free")
+        body.add_geom(name="bottle_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                      size=[self.radius, self.height / 2, 0], mass=self.mass, rgba=[0.2, 0.55, 0.85, 1],
+                      friction=[1.5, 0.02, 0.001], condim=4, contype=1, conaffinity=3)
+        body.add_geom(name="bottle_cap", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                      pos=[0, 0, self.height / 2 + 0.008], size=[self.radius * 0.55, 0.008, 0],
+                      mass=0.01, rgba=[0.9, 0.9, 0.9, 1], contype=1, conaffinity=3)
+
+    def place_objects(self) -> None:
+        d = self.wc.data
+        adr = self.wc.model.jnt_qposadr[self.wc.model.joint("bottle_free").id]
+        d.qpos[adr:adr + 3] = [*self.xy, TABLE_Z + self.height / 2]
+        d.qpos[adr + 3:adr + 7] = [np.cos(self.yaw / 2), 0, 0, np.sin(self.yaw / 2)]
+        self._axis_xy: list[np.ndarray] = []
+        self._peaks: list[int] = []
+
+    # ---- detector ----------------------------------------------------------------------------
+    def detector_substep(self) -> None:
+        pass  # the pose is sampled at control rate
+
+    def detector_control_step(self, step: int) -> None:
+        axis = self.wc.data.xmat[self.object_id].reshape(3, 3)[:, 2]
+        self._axis_xy.append(axis[:2].copy())
+        self._peaks = shake_peaks(np.array(self._axis_xy))
+
+    @property
+    def cycle_steps(self) -> list[int]:
+        return [int(p) + 1 for p in self._peaks]  # +1: sample i was taken after control step i+1
+
+    def object_is_placed(self) -> tuple[bool, str]:
+        axis_z = self.wc.data.xmat[self.object_id].reshape(3, 3)[2, 2]
+        if axis_z < np.cos(MAX_TILT_UPRIGHT):
+            return False, "the bottle is not upright"
+        return True, ""
+
+    # ---- expert ------------------------------------------------------------------------------
+    def plan_expert(self, target_cycles: int) -> SegmentExpert:
+        wc, side = self.wc, self.side
+        top = TABLE_Z + self.height
+        grasp = np.array([*self.xy, top - 0.03])
+        pre = grasp + [0, 0, 0.10]
+        lift = grasp + [0, 0, SHAKE_LIFT]
+        sols, why = None, ""
+        # Fingers close along the reach direction (world y); the gripper is symmetric, so both yaws
+        # are tried and the first one whose every waypoint is reachable wins.
+        for yaw in (np.pi / 2, -np.pi / 2):
+            upright = top_down_rotation(yaw)
+            waypoints = (("pre", pre, upright), ("grasp", grasp, upright), ("lift", lift, upright),
+                         ("swing", lift + [0, 0, SHAKE_RISE], _rot_x(SHAKE_TILT) @ upright))
+            sols, seed = {}, HOME_ARM_Q
+            for key, pos, rot in waypoints:
+                res = wc.ik(side, pos, rot, seed)
+                if not res.ok:
+                    why = (f"waypoint '{key}' unreachable ({res.pos_error * 100:.1f} cm, "
+                           f"{np.rad2deg(res.rot_error):.1f} deg)")
+                    sols = None
+                    break
+                sols[key], seed = res.q, res.q
+            if sols is not None:
+                break
+        if sols is None:
+            raise ExpertPlanningError(f"bottle_shaking: {why}")
+
+        home = home_joint_vector()
+        i = 0 if side == "left" else 7
+
+        def q(arm_q, grip):
+            v = home.copy()
+            v[i:i + 6], v[i + 6] = arm_q, grip
+            return v
+
+        opened, closed = GRIPPER_MAX, 0.0
+        segs = [
+            Segment(q(sols["pre"], opened), 30, "reach"),
+            Segment(q(sols["grasp"], opened), 15, "descend"),
+            Segment(q(sols["grasp"], closed), 10, "grasp"),
+            Segment(q(sols["lift"], closed), 20, "lift"),
+        ]
+        for k in range(target_cycles):
+            segs.append(Segment(q(sols["swing"], closed), HALF_SHAKE_STEPS, f"shake {k + 1}"))
+            segs.append(Segment(q(sols["lift"], closed), HALF_SHAKE_STEPS, f"shake {k + 1}",
+                                ends_cycle=True))
+        segs += [
+            Segment(q(sols["grasp"], closed), 20, "place"),
+            Segment(q(sols["grasp"], opened), 8, "release"),
+            Segment(q(sols["pre"], opened), 12, "withdraw"),
+            Segment(home, 25, "return"),
+            Segment(home, 12, "rest"),
+        ]
+        return SegmentExpert(home, segs)
+
+
+def shake_peaks(axis_xy: np.ndarray) -> list[int]:
+    """Indices of counted shakes in a (T, 2) series of the bottle axis' horizontal components.
+
+    The principal projection has an arbitrary sign, so both polarities are counted and the larger
+    is kept: a two-sided swing gives N either way, a one-sided swing gives N one way and N - 1 the other.
+    """
+    if len(axis_xy) < 3:
+        return []
+    s = principal_projection(axis_xy)
+    counter = PeakCounter(prominence=SHAKE_PROMINENCE, min_distance=3)
+    up, down = counter.peaks(s), counter.peaks(-s)
+    return list(up if up.size >= down.size else down)
