@@ -1,0 +1,150 @@
+"""The `cyclemanip` command.
+
+    cyclemanip generate --task bottle_shaking --episodes 100 --cycles 1-8 --root DIR --repo-id ORG/NAME
+                        [--workers 2] [--seed 0] [--push-to-hub] [--overwrite]
+    cyclemanip stats --root DIR              cycle statistics of a generated dataset
+    cyclemanip push --root DIR --repo-id ORG/NAME [--private]
+    cyclemanip demo [--out DIR]              a small dataset of each task, then its statistics
+    cyclemanip tasks                         the registered tasks
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+
+
+def _tasks() -> dict:
+    from gym_cyclemanip.tasks import TASKS
+
+    return TASKS
+
+
+def _command_line() -> str:
+    return "cyclemanip " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def _generate(args) -> int:
+    from lerobot_cyclemanip.generate import GenerationPlan, generate, parse_cycles
+
+    tasks = _tasks()
+    if args.task not in tasks:
+        raise SystemExit(f"error: unknown task {args.task!r}; choose one of: {', '.join(sorted(tasks))}")
+    if args.episodes < 1:
+        raise SystemExit("error: --episodes must be at least 1")
+    try:
+        cycles = parse_cycles(args.cycles)
+    except ValueError as err:
+        raise SystemExit(f"error: {err}") from None
+    root = Path(args.root) if args.root else Path("datasets") / args.repo_id.replace("/", "__")
+    plan = GenerationPlan(task=args.task, episodes=args.episodes, cycles=cycles, repo_id=args.repo_id,
+                          seed=args.seed, image_size=args.image_size, n_points=args.n_points)
+    try:
+        generate(plan, root, workers=args.workers, overwrite=args.overwrite, command=_command_line())
+    except (FileExistsError, RuntimeError) as err:
+        raise SystemExit(f"error: {err}") from None
+    _print_stats(root)
+    print(f"dataset written to {root}")
+    if args.push_to_hub:
+        return _push(argparse.Namespace(root=str(root), repo_id=args.repo_id, private=args.private))
+    return 0
+
+
+def _print_stats(root: Path) -> None:
+    from lerobot_cyclemanip.cards import cycle_statistics, format_statistics, load_generation_record
+
+    record = load_generation_record(root)
+    print(format_statistics(cycle_statistics(record["episodes"]), record["plan"]["task"]))
+
+
+def _stats(args) -> int:
+    try:
+        _print_stats(Path(args.root))
+    except FileNotFoundError as err:
+        raise SystemExit(f"error: {err}") from None
+    return 0
+
+
+def _push(args) -> int:
+    from lerobot_cyclemanip.hub import HubPushError, push_dataset
+
+    try:
+        url = push_dataset(Path(args.root), args.repo_id, private=args.private)
+    except (HubPushError, FileNotFoundError) as err:
+        raise SystemExit(f"error: {err}") from None
+    print(f"pushed to {url}")
+    return 0
+
+
+def _demo(args) -> int:
+    """The README's main job: a small dataset of each task, generated and summarised."""
+    from lerobot_cyclemanip.generate import GenerationPlan, generate
+
+    out = Path(args.out)
+    for task in ("block_hammering", "bottle_shaking"):
+        root = out / task
+        plan = GenerationPlan(task=task, episodes=args.episodes, cycles=(1, 8), repo_id=f"local/cyclemanip_{task}")
+        generate(plan, root, workers=args.workers, overwrite=True,
+                 command=f"cyclemanip generate --task {task} --episodes {args.episodes} --cycles 1-8 "
+                         f"--root {root} --repo-id local/cyclemanip_{task}")
+        _print_stats(root)
+        print(f"  -> {root} (card: {root / 'README.md'})\n")
+    return 0
+
+
+def _list_tasks(_args) -> int:
+    for name, cls in sorted(_tasks().items()):
+        print(f"{name:18s} gym_cyclemanip/{cls.gym_id:22s} max {cls.max_episode_steps} steps; "
+              f"counts {cls.counting_signal}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="cyclemanip", description="CycleManip for LeRobot")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    g = sub.add_parser("generate", help="record expert demonstrations as a LeRobotDataset v3")
+    g.add_argument("--task", required=True, help="task name, e.g. bottle_shaking (see `cyclemanip tasks`)")
+    g.add_argument("--episodes", type=int, default=100)
+    g.add_argument("--cycles", default="1-8", help="commanded counts, spread evenly: '1-8' or '3'")
+    g.add_argument("--repo-id", required=True, help="ORG/NAME, also the Hub repo with --push-to-hub")
+    g.add_argument("--root", help="output folder (default: datasets/ORG__NAME)")
+    g.add_argument("--workers", type=int, default=2, help="parallel worker processes")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--image-size", type=int, default=224)
+    g.add_argument("--n-points", type=int, default=1024)
+    g.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --root")
+    g.add_argument("--push-to-hub", action="store_true")
+    g.add_argument("--private", action="store_true", help="with --push-to-hub: a private Hub repo")
+    g.set_defaults(func=_generate)
+
+    s = sub.add_parser("stats", help="cycle statistics of a generated dataset")
+    s.add_argument("--root", required=True)
+    s.set_defaults(func=_stats)
+
+    u = sub.add_parser("push", help="push a generated dataset to the Hugging Face Hub")
+    u.add_argument("--root", required=True)
+    u.add_argument("--repo-id", required=True)
+    u.add_argument("--private", action="store_true")
+    u.set_defaults(func=_push)
+
+    d = sub.add_parser("demo", help="generate a small dataset of each task and print its statistics")
+    d.add_argument("--out", default="outputs/demo")
+    d.add_argument("--episodes", type=int, default=16)
+    d.add_argument("--workers", type=int, default=2)
+    d.set_defaults(func=_demo)
+
+    t = sub.add_parser("tasks", help="list the tasks")
+    t.set_defaults(func=_list_tasks)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

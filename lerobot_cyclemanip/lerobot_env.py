@@ -1,0 +1,56 @@
+"""`--env.type=cyclemanip`: LeRobot's view of the gym_cyclemanip tasks, for lerobot-eval and lerobot-train.
+
+    lerobot-eval --env.type=cyclemanip --env.task=BottleShaking-v0 --policy.path=...
+
+`package_name` is LeRobot's default `gym_<type>` = `gym_cyclemanip`, so `gym_id` is
+`gym_cyclemanip/<task>`. The env's observation keys become batch keys through LeRobot's fixed mapping
+(agent_pos -> observation.state, pixels/head -> observation.images.head, any other key k ->
+observation.k), which `features_map` repeats for LeRobot's feature bookkeeping.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+
+
+@EnvConfig.register_subclass("cyclemanip")
+@dataclass
+class CycleManipEnvConfig(EnvConfig):
+    task: str | None = "BottleShaking-v0"  # a gym id without the package prefix
+    fps: int = 20  # the envs' control rate
+    obs_type: str = "all"  # state | pixels | point_cloud | all (see gym_cyclemanip.env)
+    image_size: int = 224  # head-camera width = height
+    n_points: int = 1024  # points in the cloud
+    episode_length: int | None = None  # None: the task's registered max_episode_steps
+    render_mode: str = "rgb_array"
+    features: dict[str, PolicyFeature] = field(default_factory=dict)
+    features_map: dict[str, str] = field(default_factory=lambda: {
+        "action": "action",
+        "agent_pos": "observation.state",
+        "ee_pose": "observation.ee_pose",
+        "pixels/head": "observation.images.head",
+        "point_cloud": "observation.point_cloud",
+    })
+
+    def __post_init__(self):
+        self.features = {
+            "action": PolicyFeature(type=FeatureType.ACTION, shape=(14,)),
+            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(14,)),
+            "ee_pose": PolicyFeature(type=FeatureType.STATE, shape=(16,)),
+        }
+        if self.obs_type in ("pixels", "all"):
+            self.features["pixels/head"] = PolicyFeature(type=FeatureType.VISUAL,
+                                                         shape=(self.image_size, self.image_size, 3))
+        if self.obs_type in ("point_cloud", "all"):
+            self.features["point_cloud"] = PolicyFeature(type=FeatureType.STATE, shape=(self.n_points, 6))
+
+    @property
+    def gym_kwargs(self) -> dict:
+        kwargs = {"obs_type": self.obs_type, "render_mode": self.render_mode, "image_size": self.image_size,
+                  "n_points": self.n_points}
+        if self.episode_length is not None:
+            kwargs["max_episode_steps"] = self.episode_length
+        return kwargs
