@@ -53,7 +53,11 @@ def _generate(args) -> int:
 
 
 def _print_stats(root: Path) -> None:
-    from lerobot_cyclemanip.cards import cycle_statistics, format_statistics, load_generation_record
+    from lerobot_cyclemanip.cards import (
+        cycle_statistics,
+        format_statistics,
+        load_generation_record,
+    )
 
     record = load_generation_record(root)
     print(format_statistics(cycle_statistics(record["episodes"]), record["plan"]["task"]))

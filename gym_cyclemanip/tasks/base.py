@@ -18,9 +18,9 @@ import mujoco
 import numpy as np
 
 from gym_cyclemanip.counting import CycleReport, failure_reason
-from gym_cyclemanip.expert import SegmentExpert
+from gym_cyclemanip.expert import ExpertPlanningError, Segment, SegmentExpert
 from gym_cyclemanip.scene import ARM_X
-from gym_cyclemanip.workcell import Workcell
+from gym_cyclemanip.workcell import HOME_ARM_Q, Workcell, home_joint_vector
 
 LIFT_DETECT = 0.03  # the object counts as lifted once held and this far above where it rested
 DROP_HEIGHT = 0.02  # an unheld object this far above its rest height is falling or thrown
@@ -79,8 +79,41 @@ class CyclicTask(ABC):
         """Task-specific part of the end condition (e.g. the bottle stands upright)."""
 
     @abstractmethod
+    def solve_waypoints(self) -> dict[str, np.ndarray]:
+        """IK solutions (6 arm joints) of the expert's named waypoints; raises ExpertPlanningError."""
+
+    @abstractmethod
+    def expert_segments(self, waypoints: dict[str, np.ndarray], target_cycles: int) -> list[Segment]:
+        """The expert's segments for N cycles, built from `solve_waypoints()`."""
+
     def plan_expert(self, target_cycles: int) -> SegmentExpert:
-        """Plan the scripted demonstration for N cycles (may raise ExpertPlanningError)."""
+        """The scripted demonstration for N cycles (raises ExpertPlanningError if unreachable)."""
+        return SegmentExpert(home_joint_vector(), self.expert_segments(self.solve_waypoints(), target_cycles))
+
+    def joint_target(self, arm_q: np.ndarray, gripper: float) -> np.ndarray:
+        """14-D target: the task's arm at `arm_q` with `gripper`, the other arm at home."""
+        v = home_joint_vector()
+        i = 0 if self.side == "left" else 7
+        v[i:i + 6], v[i + 6] = arm_q, gripper
+        return v
+
+    def solve_first_reachable(self, waypoints_by_yaw: list[list[tuple[str, np.ndarray, np.ndarray]]]
+                              ) -> dict[str, np.ndarray]:
+        """Solve each candidate list of (name, position, rotation) in turn; return the first list whose
+        every waypoint is reachable (warm-starting each IK from the previous solution)."""
+        why = "no candidate"
+        for candidate in waypoints_by_yaw:
+            sols, seed = {}, HOME_ARM_Q
+            for key, pos, rot in candidate:
+                res = self.wc.ik(self.side, pos, rot, seed)
+                if not res.ok:
+                    why = (f"waypoint '{key}' unreachable ({res.pos_error * 100:.1f} cm, "
+                           f"{np.rad2deg(res.rot_error):.1f} deg)")
+                    break
+                sols[key], seed = res.q, res.q
+            else:
+                return sols
+        raise ExpertPlanningError(f"{self.name}: {why}")
 
     def object_top_z(self) -> float:
         """Highest point of the key object (world z), from its geoms' bounding boxes."""

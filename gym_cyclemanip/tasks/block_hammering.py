@@ -13,12 +13,12 @@ import mujoco
 import numpy as np
 
 from gym_cyclemanip.counting import ContactOnsetCounter
-from gym_cyclemanip.expert import ExpertPlanningError, Segment, SegmentExpert
-from gym_cyclemanip.piper import GRIPPER_MAX
+from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.ik import top_down_rotation
+from gym_cyclemanip.piper import GRIPPER_MAX
 from gym_cyclemanip.scene import SUBSTEPS, TABLE_Z
 from gym_cyclemanip.tasks.base import CyclicTask
-from gym_cyclemanip.workcell import HOME_ARM_Q, home_joint_vector
+from gym_cyclemanip.workcell import home_joint_vector
 
 HANDLE_HALF = 0.012  # half thickness of the square handle
 GRASP_ABOVE_CENTRE = 0.022  # tcp above the handle's centre line, so the pads clear the table by ~4 mm
@@ -127,8 +127,7 @@ class BlockHammering(CyclicTask):
         return True, ""
 
     # ---- expert ------------------------------------------------------------------------------
-    def plan_expert(self, target_cycles: int) -> SegmentExpert:
-        wc, side = self.wc, self.side
+    def solve_waypoints(self) -> dict[str, np.ndarray]:
         rot = _yaw_matrix(self.hammer_yaw)
         grasp_z = TABLE_Z + HANDLE_HALF + GRASP_ABOVE_CENTRE
         grasp = np.array([*(self.hammer_xy + rot @ [self.grasp_offset, 0]), grasp_z])
@@ -138,50 +137,32 @@ class BlockHammering(CyclicTask):
         strike_xy = self.block_xy - head_from_grasp
         up = np.array([*strike_xy, block_top + STRIKE_LIFT + tcp_above_bottom])
         down = np.array([*strike_xy, block_top - STRIKE_PRESS + tcp_above_bottom])
-        waypoints = (("pre", grasp + [0, 0, 0.10]), ("grasp", grasp), ("lift", grasp + [0, 0, 0.10]),
-                     ("up", up), ("down", down), ("place", grasp + [0, 0, 0.004]))
-        # Fingers close across the handle; try both gripper yaws and keep the first fully reachable.
-        sols, why = None, ""
-        for yaw in (self.hammer_yaw + np.pi / 2, self.hammer_yaw - np.pi / 2):
-            sols, seed = {}, HOME_ARM_Q
-            for key, pos in waypoints:
-                res = wc.ik(side, pos, top_down_rotation(yaw), seed)
-                if not res.ok:
-                    why = (f"waypoint '{key}' unreachable ({res.pos_error * 100:.1f} cm, "
-                           f"{np.rad2deg(res.rot_error):.1f} deg)")
-                    sols = None
-                    break
-                sols[key], seed = res.q, res.q
-            if sols is not None:
-                break
-        if sols is None:
-            raise ExpertPlanningError(f"block_hammering: {why}")
+        points = (("pre", grasp + [0, 0, 0.10]), ("grasp", grasp), ("lift", grasp + [0, 0, 0.10]),
+                  ("up", up), ("down", down), ("place", grasp + [0, 0, 0.004]))
+        # Fingers close across the handle; both gripper yaws are tried, the first fully reachable wins.
+        return self.solve_first_reachable(
+            [[(k, p, top_down_rotation(yaw)) for k, p in points]
+             for yaw in (self.hammer_yaw + np.pi / 2, self.hammer_yaw - np.pi / 2)])
 
+    def expert_segments(self, wp: dict[str, np.ndarray], target_cycles: int) -> list[Segment]:
+        q, opened, closed = self.joint_target, GRIPPER_MAX, 0.0
         home = home_joint_vector()
-        i = 0 if side == "left" else 7
-
-        def q(arm_q, grip):
-            v = home.copy()
-            v[i:i + 6], v[i + 6] = arm_q, grip
-            return v
-
-        opened, closed = GRIPPER_MAX, 0.0
         segs = [
-            Segment(q(sols["pre"], opened), 30, "reach"),
-            Segment(q(sols["grasp"], opened), 15, "descend"),
-            Segment(q(sols["grasp"], closed), 10, "grasp"),
-            Segment(q(sols["lift"], closed), 15, "lift"),
-            Segment(q(sols["up"], closed), 25, "carry"),
+            Segment(q(wp["pre"], opened), 30, "reach"),
+            Segment(q(wp["grasp"], opened), 15, "descend"),
+            Segment(q(wp["grasp"], closed), 10, "grasp"),
+            Segment(q(wp["lift"], closed), 15, "lift"),
+            Segment(q(wp["up"], closed), 25, "carry"),
         ]
         for k in range(target_cycles):
-            segs.append(Segment(q(sols["down"], closed), HALF_STRIKE_STEPS, f"strike {k + 1}"))
-            segs.append(Segment(q(sols["up"], closed), HALF_STRIKE_STEPS, f"strike {k + 1}", ends_cycle=True))
+            segs.append(Segment(q(wp["down"], closed), HALF_STRIKE_STEPS, f"strike {k + 1}"))
+            segs.append(Segment(q(wp["up"], closed), HALF_STRIKE_STEPS, f"strike {k + 1}", ends_cycle=True))
         segs += [
-            Segment(q(sols["lift"], closed), 25, "carry back"),
-            Segment(q(sols["place"], closed), 15, "place"),
-            Segment(q(sols["place"], opened), 8, "release"),
-            Segment(q(sols["pre"], opened), 12, "withdraw"),
+            Segment(q(wp["lift"], closed), 25, "carry back"),
+            Segment(q(wp["place"], closed), 15, "place"),
+            Segment(q(wp["place"], opened), 8, "release"),
+            Segment(q(wp["pre"], opened), 12, "withdraw"),
             Segment(home, 25, "return"),
             Segment(home, 12, "rest"),
         ]
-        return SegmentExpert(home, segs)
+        return segs

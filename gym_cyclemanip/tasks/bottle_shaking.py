@@ -13,12 +13,12 @@ import mujoco
 import numpy as np
 
 from gym_cyclemanip.counting import PeakCounter, principal_projection
-from gym_cyclemanip.expert import ExpertPlanningError, Segment, SegmentExpert
+from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import GRIPPER_MAX
 from gym_cyclemanip.scene import TABLE_Z
 from gym_cyclemanip.tasks.base import CyclicTask
-from gym_cyclemanip.workcell import HOME_ARM_Q, home_joint_vector
+from gym_cyclemanip.workcell import home_joint_vector
 
 SHAKE_LIFT = 0.10  # the bottle is lifted this far before shaking
 SHAKE_TILT = np.deg2rad(28)  # the expert tips the bottle this far (toward its arm) on each shake
@@ -94,60 +94,39 @@ class BottleShaking(CyclicTask):
         return True, ""
 
     # ---- expert ------------------------------------------------------------------------------
-    def plan_expert(self, target_cycles: int) -> SegmentExpert:
-        wc, side = self.wc, self.side
-        top = TABLE_Z + self.height
-        grasp = np.array([*self.xy, top - 0.03])
-        pre = grasp + [0, 0, 0.10]
+    def solve_waypoints(self) -> dict[str, np.ndarray]:
+        grasp = np.array([*self.xy, TABLE_Z + self.height - 0.03])
         lift = grasp + [0, 0, SHAKE_LIFT]
-        sols, why = None, ""
+        candidates = []
         # Fingers close along the reach direction (world y); the gripper is symmetric, so both yaws
         # are tried and the first one whose every waypoint is reachable wins.
         for yaw in (np.pi / 2, -np.pi / 2):
             upright = top_down_rotation(yaw)
-            waypoints = (("pre", pre, upright), ("grasp", grasp, upright), ("lift", lift, upright),
-                         ("swing", lift + [0, 0, SHAKE_RISE], _rot_x(SHAKE_TILT) @ upright))
-            sols, seed = {}, HOME_ARM_Q
-            for key, pos, rot in waypoints:
-                res = wc.ik(side, pos, rot, seed)
-                if not res.ok:
-                    why = (f"waypoint '{key}' unreachable ({res.pos_error * 100:.1f} cm, "
-                           f"{np.rad2deg(res.rot_error):.1f} deg)")
-                    sols = None
-                    break
-                sols[key], seed = res.q, res.q
-            if sols is not None:
-                break
-        if sols is None:
-            raise ExpertPlanningError(f"bottle_shaking: {why}")
+            candidates.append([("pre", grasp + [0, 0, 0.10], upright), ("grasp", grasp, upright),
+                               ("lift", lift, upright),
+                               ("swing", lift + [0, 0, SHAKE_RISE], _rot_x(SHAKE_TILT) @ upright)])
+        return self.solve_first_reachable(candidates)
 
+    def expert_segments(self, wp: dict[str, np.ndarray], target_cycles: int) -> list[Segment]:
+        q, opened, closed = self.joint_target, GRIPPER_MAX, 0.0
         home = home_joint_vector()
-        i = 0 if side == "left" else 7
-
-        def q(arm_q, grip):
-            v = home.copy()
-            v[i:i + 6], v[i + 6] = arm_q, grip
-            return v
-
-        opened, closed = GRIPPER_MAX, 0.0
         segs = [
-            Segment(q(sols["pre"], opened), 30, "reach"),
-            Segment(q(sols["grasp"], opened), 15, "descend"),
-            Segment(q(sols["grasp"], closed), 10, "grasp"),
-            Segment(q(sols["lift"], closed), 20, "lift"),
+            Segment(q(wp["pre"], opened), 30, "reach"),
+            Segment(q(wp["grasp"], opened), 15, "descend"),
+            Segment(q(wp["grasp"], closed), 10, "grasp"),
+            Segment(q(wp["lift"], closed), 20, "lift"),
         ]
         for k in range(target_cycles):
-            segs.append(Segment(q(sols["swing"], closed), HALF_SHAKE_STEPS, f"shake {k + 1}"))
-            segs.append(Segment(q(sols["lift"], closed), HALF_SHAKE_STEPS, f"shake {k + 1}",
-                                ends_cycle=True))
+            segs.append(Segment(q(wp["swing"], closed), HALF_SHAKE_STEPS, f"shake {k + 1}"))
+            segs.append(Segment(q(wp["lift"], closed), HALF_SHAKE_STEPS, f"shake {k + 1}", ends_cycle=True))
         segs += [
-            Segment(q(sols["grasp"], closed), 20, "place"),
-            Segment(q(sols["grasp"], opened), 8, "release"),
-            Segment(q(sols["pre"], opened), 12, "withdraw"),
+            Segment(q(wp["grasp"], closed), 20, "place"),
+            Segment(q(wp["grasp"], opened), 8, "release"),
+            Segment(q(wp["pre"], opened), 12, "withdraw"),
             Segment(home, 25, "return"),
             Segment(home, 12, "rest"),
         ]
-        return SegmentExpert(home, segs)
+        return segs
 
 
 def shake_peaks(axis_xy: np.ndarray) -> list[int]:

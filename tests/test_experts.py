@@ -1,0 +1,40 @@
+"""Scripted experts over N = 1..8, validated by the physical evaluator (issue: >= 95% success per N,
+counted == N on >= 99% of >= 200 episodes per task)."""
+
+from collections import defaultdict
+
+import pytest
+
+from gym_cyclemanip.expert import ExpertPlanningError
+from gym_cyclemanip.tasks import TASKS
+
+from conftest import make
+
+EPISODES_PER_N = 25
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_experts_succeed_and_evaluator_agrees(task):
+    env = make(task)
+    base = env.unwrapped
+    success, exact, planned = defaultdict(int), 0, 0
+    total = 8 * EPISODES_PER_N
+    for i in range(total):
+        n = 1 + i % 8
+        base.reset(seed=10_000 + i, options={"target_cycles": n})
+        try:
+            expert = base.expert()
+        except ExpertPlanningError:
+            continue  # counts as a failure of this seed
+        planned += 1
+        for _ in range(env.spec.max_episode_steps):
+            *_, terminated, _, info = base.step(expert.act())
+            if terminated:
+                break
+        report = base.cycle_report()
+        success[n] += report.success
+        exact += report.counted_cycles == n
+    for n in range(1, 9):
+        assert success[n] / EPISODES_PER_N >= 0.95, f"N={n}: {success[n]}/{EPISODES_PER_N} expert successes"
+    assert exact / total >= 0.99, f"counted == N in {exact}/{total} episodes"
+    assert planned / total >= 0.95
