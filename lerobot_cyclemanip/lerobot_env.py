@@ -15,6 +15,10 @@ from dataclasses import dataclass, field
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
 
+# Registers the gym ids on import. AsyncVectorEnv workers (forkserver) unpickle this config and so import
+# this module, which is what makes `gym_cyclemanip/<task>` known inside them.
+import gym_cyclemanip  # noqa: F401
+
 
 @EnvConfig.register_subclass("cyclemanip")
 @dataclass

@@ -6,12 +6,11 @@ count is known by construction.
 
 import numpy as np
 import pytest
+from conftest import make, play
 
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.piper import GRIPPER_MAX
 from gym_cyclemanip.workcell import home_joint_vector
-
-from conftest import make, play
 
 SEEDS = (0, 1, 2)
 N = 3

@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from gym_cyclemanip.counting import ContactOnsetCounter, PeakCounter, principal_projection, summarize
+from gym_cyclemanip.counting import (
+    ContactOnsetCounter,
+    PeakCounter,
+    principal_projection,
+    summarize,
+)
 from gym_cyclemanip.tasks.bottle_shaking import shake_peaks
 
 

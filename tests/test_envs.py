@@ -5,13 +5,12 @@ import re
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import make
 
 import gym_cyclemanip
 from gym_cyclemanip.instructions import NUMBER_WORDS
 from gym_cyclemanip.tasks import TASKS
 from gym_cyclemanip.workcell import home_joint_vector
-
-from conftest import make, run_actions
 
 TASK_NAMES = sorted(TASKS)
 

@@ -4,11 +4,10 @@ counted == N on >= 99% of >= 200 episodes per task)."""
 from collections import defaultdict
 
 import pytest
+from conftest import make
 
 from gym_cyclemanip.expert import ExpertPlanningError
 from gym_cyclemanip.tasks import TASKS
-
-from conftest import make
 
 EPISODES_PER_N = 25
 

@@ -6,8 +6,16 @@ import numpy as np
 from gym_cyclemanip.camera import RGBDCamera
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import GRIPPER_MAX
-from gym_cyclemanip.scene import ARMS, HEAD_CAMERA, PHYSICS_DT, SUBSTEPS, TABLE_Z, add_free_box, build_scene
-from gym_cyclemanip.workcell import HOME_ARM_Q, Workcell, home_joint_vector, home_tcp
+from gym_cyclemanip.scene import (
+    ARMS,
+    HEAD_CAMERA,
+    PHYSICS_DT,
+    SUBSTEPS,
+    TABLE_Z,
+    add_free_box,
+    build_scene,
+)
+from gym_cyclemanip.workcell import Workcell, home_joint_vector, home_tcp
 
 
 def test_rates_and_dimensions():
