@@ -59,20 +59,35 @@ class RGBDCamera:
     def point_cloud(self, data: mujoco.MjData, rgb: np.ndarray, depth: np.ndarray, n_points: int,
                     rng: np.random.Generator, table_z: float) -> np.ndarray:
         """World-frame (n_points, 6) float32 cloud: xyz in metres and rgb in [0, 1], cropped to the
-        workspace and randomly down-sampled (farthest-point sampling costs 100x more, notes §3)."""
-        pts_cam = self._rays * depth[..., None]
-        rot = data.cam_xmat[self.camera_id].reshape(3, 3)
-        xyz = pts_cam.reshape(-1, 3) @ rot.T + data.cam_xpos[self.camera_id]
+        workspace and uniformly down-sampled (farthest-point sampling costs 100x more, notes §3)."""
+        rot, origin = data.cam_xmat[self.camera_id].reshape(3, 3), data.cam_xpos[self.camera_id]
+        rays, flat_depth = self._rays.reshape(-1, 3), depth.reshape(-1)
         z0, z1 = table_z + CROP_Z_ABOVE_TABLE[0], table_z + CROP_Z_ABOVE_TABLE[1]
-        keep = np.flatnonzero(
-            (xyz[:, 0] > CROP_X[0]) & (xyz[:, 0] < CROP_X[1]) & (xyz[:, 1] > CROP_Y[0])
-            & (xyz[:, 1] < CROP_Y[1]) & (xyz[:, 2] > z0) & (xyz[:, 2] < z1)
-        )
-        if keep.size == 0:
-            return np.zeros((n_points, 6), np.float32)
-        pick = rng.choice(keep, size=n_points, replace=keep.size < n_points)
+
+        def unproject(idx):
+            return (rays[idx] * flat_depth[idx, None]) @ rot.T + origin
+
+        def inside(xyz):
+            return ((xyz[:, 0] > CROP_X[0]) & (xyz[:, 0] < CROP_X[1]) & (xyz[:, 1] > CROP_Y[0])
+                    & (xyz[:, 1] < CROP_Y[1]) & (xyz[:, 2] > z0) & (xyz[:, 2] < z1))
+
+        # Rejection sampling: unproject 3N random pixels and keep those inside the crop. That is uniform
+        # over the cropped pixels, like sampling the full cropped cloud, at a fraction of the cost of
+        # unprojecting all H x W pixels (most of the image shows the workspace).
+        idx = rng.integers(flat_depth.size, size=3 * n_points)
+        xyz = unproject(idx)
+        ok = inside(xyz)
+        if ok.sum() >= n_points:
+            pick, pts = idx[ok][:n_points], xyz[ok][:n_points]
+        else:  # little of the image is inside the workspace: sample from every cropped pixel
+            all_xyz = unproject(np.arange(flat_depth.size))
+            keep = np.flatnonzero(inside(all_xyz))
+            if keep.size == 0:
+                return np.zeros((n_points, 6), np.float32)
+            pick = rng.choice(keep, size=n_points, replace=keep.size < n_points)
+            pts = all_xyz[pick]
         colors = rgb.reshape(-1, 3)[pick].astype(np.float32) / 255.0
-        return np.concatenate([xyz[pick].astype(np.float32), colors], axis=1)
+        return np.concatenate([pts.astype(np.float32), colors], axis=1)
 
     def close(self) -> None:
         self._renderer.close()

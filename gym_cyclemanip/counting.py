@@ -39,6 +39,16 @@ class ContactOnsetCounter:
     def count(self) -> int:
         return len(self.onsets)
 
+    def idle(self, n: int, height: float = 0.0) -> None:
+        """Account for `n` substeps known to be without contact (the tool was far from the target),
+        exactly as n calls of update(False, ...) would."""
+        self._n_on, self._n_off = 0, self._n_off + n
+        if self.in_contact and self._n_off >= self.off_steps:
+            self.in_contact = False
+        if not self.in_contact and not self.armed and (
+                self.rearm_height <= 0 or height >= self._touch_height + self.rearm_height):
+            self.armed = True
+
     def update(self, touching: bool, time_index: int, height: float = 0.0, allowed: bool = True) -> bool:
         """Feed one substep. `allowed=False` lets contacts happen without counting (e.g. tool not held).
         Returns True when this call counted a new cycle."""

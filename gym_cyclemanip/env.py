@@ -105,7 +105,7 @@ class CycleManipEnv(gym.Env):
             raise ValueError(f"action must have 14 values [L6, Lgrip, R6, Rgrip], got shape {action.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action contains NaN or inf: {action}")
-        self.wc.step(action, self.cyclic_task.on_substep)
+        self.wc.step(action, self.cyclic_task.substep_hook())
         self.cyclic_task.on_control_step()
         terminated = bool(self.cyclic_task.end_condition_met)
         info = self._info()

@@ -87,7 +87,8 @@ class Workcell:
         self.data.ctrl[self._act] = np.clip(target, self.ctrl_low, self.ctrl_high)
 
     def step(self, q14: np.ndarray, on_substep: Callable[[int], None] | None = None) -> None:
-        """Advance one control step (SUBSTEPS physics steps), calling `on_substep(i)` after each."""
+        """Advance one control step (SUBSTEPS physics steps), calling `on_substep(i)` after each.
+        Without a hook the substeps run inside MuJoCo in one call, several times faster."""
         self.apply_action(q14)
         if on_substep is None:
             mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)

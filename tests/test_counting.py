@@ -88,3 +88,17 @@ def test_summarize_matches_the_paper_metrics():
     assert s["episodes"] == 4
     with pytest.raises(ValueError):
         summarize([])
+
+
+def test_contact_counter_idle_equals_feeding_no_contact():
+    pattern = strikes(3, on=20, off=30)
+    heights = [0.05 if p == 0 else 0.0 for p in pattern]
+    fed, skipped = ContactOnsetCounter(rearm_height=0.01), ContactOnsetCounter(rearm_height=0.01)
+    feed(fed, pattern, heights)
+    for i, (p, h) in enumerate(zip(pattern, heights)):
+        if p:
+            skipped.update(True, i, height=h)
+        else:
+            skipped.idle(1, height=h)
+    assert fed.count == skipped.count == 3
+    assert (fed.in_contact, fed.armed) == (skipped.in_contact, skipped.armed)

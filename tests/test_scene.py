@@ -79,8 +79,8 @@ def test_point_cloud_recovers_known_object_positions():
     cam = RGBDCamera(model, HEAD_CAMERA, 224, 224)
     rgb, depth = cam.render(wc.data)
     assert rgb.shape == (224, 224, 3) and depth.shape == (224, 224)
-    cloud = cam.point_cloud(wc.data, rgb, depth, 4096, np.random.default_rng(0), TABLE_Z)
-    assert cloud.shape == (4096, 6) and cloud.dtype == np.float32
+    cloud = cam.point_cloud(wc.data, rgb, depth, 16384, np.random.default_rng(0), TABLE_Z)
+    assert cloud.shape == (16384, 6) and cloud.dtype == np.float32
     xyz, colour = cloud[:, :3], cloud[:, 3:]
     # The table surface is the plane z = TABLE_Z.
     table = (np.abs(xyz[:, 0] - centre[0]) > 0.08) & (xyz[:, 2] < TABLE_Z + 0.01)
@@ -92,4 +92,7 @@ def test_point_cloud_recovers_known_object_positions():
     top = red & (xyz[:, 2] > TABLE_Z + 2 * half - 3e-3)
     np.testing.assert_allclose(xyz[top, :2].mean(axis=0), centre, atol=4e-3)
     assert np.all(np.abs(xyz[red, :2] - centre) < half + 3e-3)
+    # More points than cropped pixels: every pixel is used (with repeats), still inside the crop.
+    dense = cam.point_cloud(wc.data, rgb, depth, 60_000, np.random.default_rng(0), TABLE_Z)
+    assert dense.shape == (60_000, 6) and dense[:, 2].min() > TABLE_Z - 0.006
     cam.close()

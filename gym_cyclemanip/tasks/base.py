@@ -5,7 +5,7 @@ Life of a task object (one per episode):
     task = Task(rng)                      # draws the layout (positions, sizes, which arm) from the seed
     model = build_scene(task.add_objects) # compiled once per episode (sizes change with the seed)
     task.bind(workcell)                   # places objects, looks up ids, resets the detectors
-    per control step: workcell.step(a, task.on_substep); task.on_control_step(step)
+    per control step: workcell.step(a, task.substep_hook()); task.on_control_step()
     task.report(target)                   # CycleReport
 """
 
@@ -61,9 +61,10 @@ class CyclicTask(ABC):
     def place_objects(self) -> None:
         """Write the initial object poses into self.wc.data.qpos."""
 
-    @abstractmethod
-    def detector_substep(self) -> None:
-        """Per-physics-substep hook of the cycle detector (cheap!)."""
+    def substep_hook(self):
+        """The detector's per-physics-substep callable for the coming control step, or None when it
+        needs no substep samples then (the substeps then run in one MuJoCo call)."""
+        return None
 
     @abstractmethod
     def detector_control_step(self, step: int) -> None:
@@ -144,9 +145,6 @@ class CyclicTask(ABC):
         """Key object pose: position (3) and quaternion wxyz (4)."""
         d = self.wc.data
         return np.concatenate([d.xpos[self.object_id], d.xquat[self.object_id]])
-
-    def on_substep(self, _i: int) -> None:
-        self.detector_substep()
 
     def on_control_step(self) -> None:
         """Update the monitor after a control step; call after `wc.step`."""

@@ -26,6 +26,7 @@ STRIKE_LIFT = 0.06  # the expert raises the head this far above the block betwee
 STRIKE_PRESS = 0.008  # ...and drives it this far "into" the block so that contact is certain
 HALF_STRIKE_STEPS = 6  # 0.3 s down, 0.3 s up
 REARM_HEIGHT = 0.01
+NEAR_MARGIN = 0.02  # closer than this (bounding spheres) to the block, contacts are sampled per substep
 MAX_TILT_FLAT = np.deg2rad(20)
 
 
@@ -103,10 +104,27 @@ class BlockHammering(CyclicTask):
         self.block_geom = m.geom("block_geom").id
         self.counter = ContactOnsetCounter(on_steps=2, off_steps=15, rearm_height=REARM_HEIGHT)
         self._substep = 0
+        self._skip = False
+        self._last_head = None  # set after the first control step
         self.held = False
 
     # ---- detector ----------------------------------------------------------------------------
-    def detector_substep(self) -> None:
+    def substep_hook(self):
+        d = self.wc.data
+        head = d.geom_xpos[self.head_geom]
+        gap = (np.linalg.norm(head - d.geom_xpos[self.block_geom])
+               - self.wc.model.geom_rbound[self.head_geom] - self.wc.model.geom_rbound[self.block_geom])
+        # How far the head moved in the last control step (0 before the first: it starts at rest).
+        travel = 0.0 if self._last_head is None else np.linalg.norm(head - self._last_head)
+        if gap > NEAR_MARGIN + 3 * travel:
+            # Out of reach of the block during the coming 50 ms: no contact is possible, skip the
+            # per-substep checks (the head would need 3x its current speed to close the gap).
+            self._skip = True
+            return None
+        self._skip = False
+        return self._on_substep
+
+    def _on_substep(self, _i: int) -> None:
         self._substep += 1
         touching = self.wc.touching_pair(self.head_geom, self.block_geom)
         head_bottom = self.wc.data.geom_xpos[self.head_geom][2] - self.head_half[2]
@@ -114,7 +132,11 @@ class BlockHammering(CyclicTask):
         self.counter.update(touching, self._substep, height=head_bottom, allowed=self.held)
 
     def detector_control_step(self, step: int) -> None:
-        pass
+        head = self.wc.data.geom_xpos[self.head_geom]
+        if self._skip:
+            self._substep += SUBSTEPS
+            self.counter.idle(SUBSTEPS, height=head[2] - self.head_half[2])
+        self._last_head = head.copy()
 
     @property
     def cycle_steps(self) -> list[int]:

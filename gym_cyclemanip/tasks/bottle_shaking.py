@@ -75,9 +75,6 @@ class BottleShaking(CyclicTask):
         self._peaks: list[int] = []
 
     # ---- detector ----------------------------------------------------------------------------
-    def detector_substep(self) -> None:
-        pass  # the pose is sampled at control rate
-
     def detector_control_step(self, step: int) -> None:
         axis = self.wc.data.xmat[self.object_id].reshape(3, 3)[:, 2]
         self._axis_xy.append(axis[:2].copy())

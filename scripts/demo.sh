@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# The main job on a fresh machine: set up, generate a small cycle-labelled dataset of each task with the
+# scripted experts, and print its cycle statistics. Extra arguments go to `cyclemanip demo`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+export MUJOCO_GL=${MUJOCO_GL:-egl}
+exec .venv/bin/cyclemanip demo "$@"
