@@ -212,7 +212,7 @@ def task_pictures() -> dict:
             if base.cyclic_task.cycles_done >= 2:
                 break
         path = DOCS / "images" / f"{task}.png"
-        Image.fromarray(env.render()).save(path)
+        Image.fromarray(base.render()).save(path)
         out[task] = str(path.relative_to(DOCS))
         env.close()
     return out

@@ -27,7 +27,7 @@ class IKResult:
 
     @property
     def ok(self) -> bool:
-        return self.pos_error < 2e-3 and self.rot_error < 0.02
+        return self.pos_error < 1.5e-3 and self.rot_error < 0.01
 
 
 def top_down_rotation(yaw: float) -> np.ndarray:

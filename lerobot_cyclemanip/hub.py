@@ -21,7 +21,8 @@ def push_dataset(root: Path, repo_id: str, private: bool = False) -> str:
     from lerobot_cyclemanip.generate import GenerationPlan
 
     root = Path(root)
-    retry = f"the local dataset at {root} is intact; push it later with `cyclemanip push --root {root} --repo-id {repo_id}`"
+    retry = (f"the local dataset at {root} is intact; push it later with "
+             f"`cyclemanip push --root {root} --repo-id {repo_id}`")
     if get_token() is None:
         raise HubPushError(f"no Hugging Face token found: run `hf auth login` or set HF_TOKEN, then retry; {retry}")
     record = load_generation_record(root)

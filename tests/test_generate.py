@@ -73,7 +73,7 @@ def test_dataset_layout_labels_and_card(dataset):
     assert "once" in item["task"] or "1 time" in item["task"]
     card = (root / "README.md").read_text()
     assert "| 4 | 1 |" in card and "cyclemanip generate --task bottle_shaking --episodes 4" in card
-    assert "peaks of the bottle" in card and "task_categories" in card
+    assert "peaks of the held bottle" in card and "task_categories" in card
 
 
 def test_stats_command(dataset):

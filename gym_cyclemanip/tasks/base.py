@@ -171,14 +171,14 @@ class CyclicTask(ABC):
             return False, "the object was never lifted"
         if held:
             return False, "the object is still held"
+        placed, why = self.object_is_placed()
+        if not placed:
+            return False, why
         if abs(height) > REST_HEIGHT:
             return False, "the object is not back on the table"
         speed = float(np.linalg.norm(wc.data.cvel[self.object_id][3:]))
         if speed > REST_SPEED_OBJECT:
             return False, "the object is still moving"
-        placed, why = self.object_is_placed()
-        if not placed:
-            return False, why
         for side in wc.arms:
             if wc.arm_speed(side) > REST_SPEED_ARM:
                 return False, f"the {side} arm is still moving"

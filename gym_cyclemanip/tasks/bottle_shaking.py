@@ -1,10 +1,15 @@
 """Bottle shaking: one arm grasps a bottle, shakes it N times, sets it back down and withdraws.
 
 One shake = the bottle tips toward the arm while rising, then swings back upright while coming down
-(the reference shakes between two orientations too; the Piper's wrist reaches only one side tilted). It is counted from the bottle's pose only: the horizontal
-components of its long axis, projected on their principal direction, give a signed tilt whose peaks
-(prominence >= SHAKE_PROMINENCE, about 10 degrees of swing) are the shakes. Lifting and setting the
-bottle down keep it upright, so they never count; tremor stays far below the prominence.
+(the reference shakes between two tilted orientations; from this mount the Piper's wrist reaches a
+tilt to one side only: the opposite tilt is out of IK reach at shaking height). The tilt is 20 degrees:
+at 28 the bottle ratcheted ~10 degrees sideways in the grasp over 8 shakes and sometimes fell over
+when set down (3 of 800 episodes).
+
+It is counted from the held bottle's pose only: the horizontal components of its long axis, projected
+on their principal direction, give a signed tilt whose peaks (prominence >= SHAKE_PROMINENCE, about 7
+degrees of swing) are the shakes. Lifting and setting the bottle down keep it upright, so they never
+count; tremor stays far below the prominence; after a release nothing is sampled.
 """
 
 from __future__ import annotations
@@ -21,9 +26,9 @@ from gym_cyclemanip.tasks.base import CyclicTask
 from gym_cyclemanip.workcell import home_joint_vector
 
 SHAKE_LIFT = 0.10  # the bottle is lifted this far before shaking
-SHAKE_TILT = np.deg2rad(28)  # the expert tips the bottle this far (toward its arm) on each shake
+SHAKE_TILT = np.deg2rad(20)  # the expert tips the bottle this far (toward its arm) on each shake
 SHAKE_RISE = 0.04  # ...while raising it this much; the second half brings it back upright and down
-SHAKE_PROMINENCE = 0.18  # in units of sin(tilt) (~10 degrees); the expert's shake gives ~0.47
+SHAKE_PROMINENCE = 0.12  # in units of sin(tilt) (~7 degrees); the expert's shake gives ~0.34
 HALF_SHAKE_STEPS = 8  # 0.4 s: one shake lasts 0.8 s at 20 Hz
 MAX_TILT_UPRIGHT = np.deg2rad(15)
 
@@ -45,7 +50,8 @@ class BottleShaking(CyclicTask):
         "grab the bottle, give it a shake {count} and set it down",
         "shake the bottle {count} and place it back on the table",
     )
-    counting_signal = "peaks of the bottle's signed tilt (principal direction of its axis' horizontal part)"
+    counting_signal = ("peaks of the held bottle's signed tilt (its axis' horizontal part, projected on its "
+                       "principal direction)")
     end_condition_text = ("the bottle was lifted, is released, stands upright (< 15 deg) at rest on the "
                           "table, both arms are still and the gripper is above the bottle")
 
@@ -64,7 +70,8 @@ class BottleShaking(CyclicTask):
                       friction=[1.5, 0.02, 0.001], condim=4, contype=1, conaffinity=3)
         body.add_geom(name="bottle_cap", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                       pos=[0, 0, self.height / 2 + 0.008], size=[self.radius * 0.55, 0.008, 0],
-                      mass=0.01, rgba=[0.9, 0.9, 0.9, 1], contype=1, conaffinity=3)
+                      mass=0.01, rgba=[0.9, 0.9, 0.9, 1], contype=0, conaffinity=0)  # visual only: the
+        # palm sits just above the bottle top, and a colliding cap would push the grasp askew
 
     def place_objects(self) -> None:
         d = self.wc.data
@@ -72,17 +79,23 @@ class BottleShaking(CyclicTask):
         d.qpos[adr:adr + 3] = [*self.xy, TABLE_Z + self.height / 2]
         d.qpos[adr + 3:adr + 7] = [np.cos(self.yaw / 2), 0, 0, np.sin(self.yaw / 2)]
         self._axis_xy: list[np.ndarray] = []
+        self._sample_steps: list[int] = []  # control step of each sample
         self._peaks: list[int] = []
 
     # ---- detector ----------------------------------------------------------------------------
     def detector_control_step(self, step: int) -> None:
+        # Only while the bottle is held: what it does after a release (settling, or falling over) is
+        # not shaking, and a fall would otherwise dominate the signal's principal direction.
+        if not self.held:
+            return
         axis = self.wc.data.xmat[self.object_id].reshape(3, 3)[:, 2]
         self._axis_xy.append(axis[:2].copy())
+        self._sample_steps.append(step)
         self._peaks = shake_peaks(np.array(self._axis_xy))
 
     @property
     def cycle_steps(self) -> list[int]:
-        return [int(p) + 1 for p in self._peaks]  # +1: sample i was taken after control step i+1
+        return [self._sample_steps[p] for p in self._peaks]
 
     def object_is_placed(self) -> tuple[bool, str]:
         axis_z = self.wc.data.xmat[self.object_id].reshape(3, 3)[2, 2]
