@@ -58,7 +58,7 @@ class SegmentExpert:
     @property
     def cycles_done(self) -> int:
         """Cycles the expert has completed with the actions handed out so far."""
-        return self._plan[self._i - 1][1] if self._i else 0
+        return self._plan[min(self._i, len(self._plan)) - 1][1] if self._i else 0
 
     @property
     def phase(self) -> str:

@@ -77,6 +77,8 @@ def quiet_encoders() -> None:
 def _worker_init(plan: GenerationPlan) -> None:
     # One llvmpipe thread per worker: two workers on two cores scale almost linearly (notes §1).
     os.environ.setdefault("LP_NUM_THREADS", "1")
+    # The single writer (the parent) is the bottleneck; let it win the CPU when workers compete for it.
+    os.nice(10)
     os.environ.setdefault("MUJOCO_GL", "egl")
     global _WORKER_ENV
     from gym_cyclemanip import gym_id

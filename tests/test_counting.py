@@ -102,3 +102,13 @@ def test_contact_counter_idle_equals_feeding_no_contact():
             skipped.idle(1, height=h)
     assert fed.count == skipped.count == 3
     assert (fed.in_contact, fed.armed) == (skipped.in_contact, skipped.armed)
+
+
+def test_segment_expert_holds_its_last_target_and_count():
+    from gym_cyclemanip.expert import Segment, SegmentExpert
+
+    ex = SegmentExpert(np.zeros(14), [Segment(np.ones(14), 3, "a", ends_cycle=True), Segment(np.ones(14) * 2, 2)])
+    out = [ex.act() for _ in range(8)]
+    assert len(ex) == 5 and ex.finished and ex.cycles_done == 1
+    np.testing.assert_allclose(out[2], 1.0)  # smoothstep reaches each target exactly
+    np.testing.assert_allclose(out[-1], 2.0)  # after the plan: hold the last target

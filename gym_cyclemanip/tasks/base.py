@@ -117,7 +117,7 @@ class CyclicTask(ABC):
         raise ExpertPlanningError(f"{self.name}: {why}")
 
     def object_top_z(self) -> float:
-        """Highest point of the key object (world z), from its geoms' bounding boxes."""
+        """Upper bound of the key object's highest point (world z), from its geoms' bounding spheres."""
         d = self.wc.data
         return float(max(d.geom_xpos[g][2] + self.wc.model.geom_rbound[g] for g in self.object_geoms))
 
@@ -134,6 +134,7 @@ class CyclicTask(ABC):
         mujoco.mj_forward(wc.model, wc.data)
         self.rest_z = float(wc.data.xpos[self.object_id][2])
         self.lifted = False
+        self.held = False  # sampled once per control step; detectors may read it
         self.dropped = False
         self._unheld_high = 0
         self._rest_count = 0

@@ -106,7 +106,6 @@ class BlockHammering(CyclicTask):
         self._substep = 0
         self._skip = False
         self._last_head = None  # set after the first control step
-        self.held = False
 
     # ---- detector ----------------------------------------------------------------------------
     def substep_hook(self):
@@ -170,21 +169,21 @@ class BlockHammering(CyclicTask):
         q, opened, closed = self.joint_target, GRIPPER_MAX, 0.0
         home = home_joint_vector()
         segs = [
-            Segment(q(wp["pre"], opened), 30, "reach"),
-            Segment(q(wp["grasp"], opened), 15, "descend"),
+            Segment(q(wp["pre"], opened), 24, "reach"),
+            Segment(q(wp["grasp"], opened), 12, "descend"),
             Segment(q(wp["grasp"], closed), 10, "grasp"),
-            Segment(q(wp["lift"], closed), 15, "lift"),
-            Segment(q(wp["up"], closed), 25, "carry"),
+            Segment(q(wp["lift"], closed), 12, "lift"),
+            Segment(q(wp["up"], closed), 20, "carry"),
         ]
         for k in range(target_cycles):
             segs.append(Segment(q(wp["down"], closed), HALF_STRIKE_STEPS, f"strike {k + 1}"))
             segs.append(Segment(q(wp["up"], closed), HALF_STRIKE_STEPS, f"strike {k + 1}", ends_cycle=True))
         segs += [
-            Segment(q(wp["lift"], closed), 25, "carry back"),
-            Segment(q(wp["place"], closed), 15, "place"),
+            Segment(q(wp["lift"], closed), 20, "carry back"),
+            Segment(q(wp["place"], closed), 12, "place"),
             Segment(q(wp["place"], opened), 8, "release"),
-            Segment(q(wp["pre"], opened), 12, "withdraw"),
-            Segment(home, 25, "return"),
+            Segment(q(wp["pre"], opened), 10, "withdraw"),
+            Segment(home, 20, "return"),
             Segment(home, 12, "rest"),
         ]
         return segs

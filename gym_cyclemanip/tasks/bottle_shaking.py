@@ -121,19 +121,19 @@ class BottleShaking(CyclicTask):
         q, opened, closed = self.joint_target, GRIPPER_MAX, 0.0
         home = home_joint_vector()
         segs = [
-            Segment(q(wp["pre"], opened), 30, "reach"),
-            Segment(q(wp["grasp"], opened), 15, "descend"),
+            Segment(q(wp["pre"], opened), 24, "reach"),
+            Segment(q(wp["grasp"], opened), 12, "descend"),
             Segment(q(wp["grasp"], closed), 10, "grasp"),
-            Segment(q(wp["lift"], closed), 20, "lift"),
+            Segment(q(wp["lift"], closed), 16, "lift"),
         ]
         for k in range(target_cycles):
             segs.append(Segment(q(wp["swing"], closed), HALF_SHAKE_STEPS, f"shake {k + 1}"))
             segs.append(Segment(q(wp["lift"], closed), HALF_SHAKE_STEPS, f"shake {k + 1}", ends_cycle=True))
         segs += [
-            Segment(q(wp["grasp"], closed), 20, "place"),
+            Segment(q(wp["grasp"], closed), 16, "place"),
             Segment(q(wp["grasp"], opened), 8, "release"),
-            Segment(q(wp["pre"], opened), 12, "withdraw"),
-            Segment(home, 25, "return"),
+            Segment(q(wp["pre"], opened), 10, "withdraw"),
+            Segment(home, 20, "return"),
             Segment(home, 12, "rest"),
         ]
         return segs
