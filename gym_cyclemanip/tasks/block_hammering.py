@@ -38,7 +38,7 @@ def _yaw_matrix(yaw: float) -> np.ndarray:
 class BlockHammering(CyclicTask):
     name = "block_hammering"
     gym_id = "BlockHammering-v0"
-    max_episode_steps = 450  # ~1.5 x the expert's length at N = 8 (see docs/tasks.md)
+    max_episode_steps = 380  # 1.5 x the expert's 254 steps at N = 8 (docs/benchmarks.md)
     object_body = "hammer"
     templates = (
         "hit the block with the hammer {count}",
@@ -125,8 +125,13 @@ class BlockHammering(CyclicTask):
 
     def _on_substep(self, _i: int) -> None:
         self._substep += 1
-        touching = self.wc.touching_pair(self.head_geom, self.block_geom)
-        head_bottom = self.wc.data.geom_xpos[self.head_geom][2] - self.head_half[2]
+        d = self.wc.data
+        head_bottom = d.geom_xpos[self.head_geom][2] - self.head_half[2]
+        # The head's lowest corner above the block's highest one: contact is impossible, so the
+        # (slower) contact query is skipped. A box's extent along z is sum_i |R[2, i]| * half_i.
+        head_low = d.geom_xpos[self.head_geom][2] - np.abs(d.geom_xmat[self.head_geom][6:9]) @ self.head_half
+        block_high = d.geom_xpos[self.block_geom][2] + np.abs(d.geom_xmat[self.block_geom][6:9]).sum() * self.block_half
+        touching = head_low <= block_high and self.wc.touching_pair(self.head_geom, self.block_geom)
         # `held` is sampled once per control step by the monitor; a strike's contact lasts many substeps.
         self.counter.update(touching, self._substep, height=head_bottom, allowed=self.held)
 

@@ -41,7 +41,7 @@ def _rot_x(angle: float) -> np.ndarray:
 class BottleShaking(CyclicTask):
     name = "bottle_shaking"
     gym_id = "BottleShaking-v0"
-    max_episode_steps = 420  # ~1.5 x the expert's 282 steps at N = 8
+    max_episode_steps = 380  # 1.5 x the expert's 253 steps at N = 8 (docs/benchmarks.md)
     object_body = "bottle"
     templates = (
         "shake the bottle {count}",
