@@ -13,10 +13,12 @@ if ! command -v ffmpeg >/dev/null 2>&1; then
 fi
 
 if [ ! -x .venv/bin/python ]; then
-  if command -v python3.12 >/dev/null 2>&1; then PY=python3.12
-  elif PYENV_VERSION=3.12.1 python -c 'import sys; assert sys.version_info >= (3, 12)' 2>/dev/null; then
-    PY="env PYENV_VERSION=3.12.1 python"
-  else echo "[setup] error: LeRobot 0.6.1 needs Python >= 3.12 (python3.12 or pyenv 3.12.1)"; exit 1; fi
+  PY=""
+  # pyenv shims exist even for versions that are not selected, so each candidate is run, not just found.
+  for candidate in "python3.12" "env PYENV_VERSION=3.12.1 python" "python3"; do
+    if $candidate -c 'import sys; assert sys.version_info >= (3, 12)' >/dev/null 2>&1; then PY=$candidate; break; fi
+  done
+  if [ -z "$PY" ]; then echo "[setup] error: LeRobot 0.6.1 needs Python >= 3.12 (python3.12 or pyenv 3.12.1)"; exit 1; fi
   echo "[setup] creating .venv with $($PY --version)"
   $PY -m venv .venv
 fi
