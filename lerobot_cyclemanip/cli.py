@@ -4,6 +4,7 @@
                         [--workers 2] [--seed 0] [--push-to-hub] [--overwrite]
     cyclemanip stats --root DIR              cycle statistics of a generated dataset
     cyclemanip push --root DIR --repo-id ORG/NAME [--private]
+    cyclemanip generate --task all ...       one dataset per task, in ROOT/<task>
     cyclemanip demo [--out DIR]              a small dataset of each task, then its statistics
     cyclemanip tasks                         the registered tasks
 """
@@ -30,25 +31,29 @@ def _generate(args) -> int:
     from lerobot_cyclemanip.generate import GenerationPlan, generate, parse_cycles
 
     tasks = _tasks()
-    if args.task not in tasks:
-        raise SystemExit(f"error: unknown task {args.task!r}; choose one of: {', '.join(sorted(tasks))}")
+    if args.task != "all" and args.task not in tasks:
+        raise SystemExit(f"error: unknown task {args.task!r}; choose one of: all, {', '.join(sorted(tasks))}")
     if args.episodes < 1:
         raise SystemExit("error: --episodes must be at least 1")
     try:
         cycles = parse_cycles(args.cycles)
     except ValueError as err:
         raise SystemExit(f"error: {err}") from None
-    root = Path(args.root) if args.root else Path("datasets") / args.repo_id.replace("/", "__")
-    plan = GenerationPlan(task=args.task, episodes=args.episodes, cycles=cycles, repo_id=args.repo_id,
-                          seed=args.seed, image_size=args.image_size, n_points=args.n_points)
-    try:
-        generate(plan, root, workers=args.workers, overwrite=args.overwrite, command=_command_line())
-    except (FileExistsError, RuntimeError) as err:
-        raise SystemExit(f"error: {err}") from None
-    _print_stats(root)
-    print(f"dataset written to {root}")
-    if args.push_to_hub:
-        return _push(argparse.Namespace(root=str(root), repo_id=args.repo_id, private=args.private))
+    base_root = Path(args.root) if args.root else Path("datasets") / args.repo_id.replace("/", "__")
+    # --task all: one dataset per task, in ROOT/<task>, named REPO_ID_<task>.
+    jobs = ([(t, base_root / t, f"{args.repo_id}_{t}") for t in sorted(tasks)] if args.task == "all"
+            else [(args.task, base_root, args.repo_id)])
+    for task, root, repo_id in jobs:
+        plan = GenerationPlan(task=task, episodes=args.episodes, cycles=cycles, repo_id=repo_id,
+                              seed=args.seed, image_size=args.image_size, n_points=args.n_points)
+        try:
+            generate(plan, root, workers=args.workers, overwrite=args.overwrite, command=_command_line())
+        except (FileExistsError, RuntimeError) as err:
+            raise SystemExit(f"error: {err}") from None
+        _print_stats(root)
+        print(f"dataset written to {root} (card: {root / 'README.md'})\n")
+        if args.push_to_hub:
+            _push(argparse.Namespace(root=str(root), repo_id=repo_id, private=args.private))
     return 0
 
 
@@ -83,19 +88,11 @@ def _push(args) -> int:
 
 
 def _demo(args) -> int:
-    """The README's main job: a small dataset of each task, generated and summarised."""
-    from lerobot_cyclemanip.generate import GenerationPlan, generate
-
-    out = Path(args.out)
-    for task in ("block_hammering", "bottle_shaking"):
-        root = out / task
-        plan = GenerationPlan(task=task, episodes=args.episodes, cycles=(1, 8), repo_id=f"local/cyclemanip_{task}")
-        generate(plan, root, workers=args.workers, overwrite=True,
-                 command=f"cyclemanip generate --task {task} --episodes {args.episodes} --cycles 1-8 "
-                         f"--root {root} --repo-id local/cyclemanip_{task}")
-        _print_stats(root)
-        print(f"  -> {root} (card: {root / 'README.md'})\n")
-    return 0
+    """The README's main job: a small dataset of every task, generated and summarised."""
+    return _generate(argparse.Namespace(
+        task="all", episodes=args.episodes, cycles="1-8", root=args.out, repo_id="local/cyclemanip",
+        workers=args.workers, seed=0, image_size=224, n_points=1024, overwrite=True, push_to_hub=False,
+        private=False))
 
 
 def _list_tasks(_args) -> int:
@@ -110,7 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     g = sub.add_parser("generate", help="record expert demonstrations as a LeRobotDataset v3")
-    g.add_argument("--task", required=True, help="task name, e.g. bottle_shaking (see `cyclemanip tasks`)")
+    g.add_argument("--task", required=True,
+                   help="task name, e.g. bottle_shaking (see `cyclemanip tasks`), or `all`: one dataset per "
+                        "task in ROOT/<task>, named REPO_ID_<task>")
     g.add_argument("--episodes", type=int, default=100)
     g.add_argument("--cycles", default="1-8", help="commanded counts, spread evenly: '1-8' or '3'")
     g.add_argument("--repo-id", required=True, help="ORG/NAME, also the Hub repo with --push-to-hub")
@@ -134,7 +133,8 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--private", action="store_true")
     u.set_defaults(func=_push)
 
-    d = sub.add_parser("demo", help="generate a small dataset of each task and print its statistics")
+    d = sub.add_parser("demo", help="generate a small dataset of every task and print its statistics "
+                                    "(= generate --task all --episodes 16 --overwrite)")
     d.add_argument("--out", default="outputs/demo")
     d.add_argument("--episodes", type=int, default=16)
     d.add_argument("--workers", type=int, default=2)

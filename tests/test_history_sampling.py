@@ -1,6 +1,5 @@
 """The high-overhead history sampler: the authors' published table, the edge cases, the ablations."""
 
-import numpy as np
 import pytest
 
 from lerobot_cyclemanip.history_sampling import history_indices

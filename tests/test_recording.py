@@ -2,10 +2,9 @@
 
 import numpy as np
 import pytest
+from conftest import make
 
 from lerobot_cyclemanip.recording import episode_seed, record_expert_episode
-
-from conftest import make
 
 
 def test_recorded_frames_and_labels():

@@ -19,6 +19,7 @@ import numpy as np
 
 from gym_cyclemanip.counting import CycleReport, failure_reason
 from gym_cyclemanip.expert import ExpertPlanningError, Segment, SegmentExpert
+from gym_cyclemanip.piper import GRIPPER_MAX
 from gym_cyclemanip.scene import ARM_X
 from gym_cyclemanip.workcell import HOME_ARM_Q, Workcell, home_joint_vector
 
@@ -97,6 +98,23 @@ class CyclicTask(ABC):
         i = 0 if self.side == "left" else 7
         v[i:i + 6], v[i + 6] = arm_q, gripper
         return v
+
+    def pick_segments(self, wp: dict[str, np.ndarray]) -> list[Segment]:
+        """Reach above the object, descend to the grasp waypoint and close the gripper (shared by the
+        experts; `wp` must have "pre" and "grasp")."""
+        q = self.joint_target
+        return [Segment(q(wp["pre"], GRIPPER_MAX), 24, "reach"),
+                Segment(q(wp["grasp"], GRIPPER_MAX), 12, "descend"),
+                Segment(q(wp["grasp"], 0.0), 10, "grasp")]
+
+    def put_back_segments(self, wp: dict[str, np.ndarray], place: str, place_steps: int) -> list[Segment]:
+        """Lower the object onto waypoint `place`, open, withdraw to "pre" and return home to rest."""
+        q, home = self.joint_target, home_joint_vector()
+        return [Segment(q(wp[place], 0.0), place_steps, "place"),
+                Segment(q(wp[place], GRIPPER_MAX), 8, "release"),
+                Segment(q(wp["pre"], GRIPPER_MAX), 10, "withdraw"),
+                Segment(home, 20, "return"),
+                Segment(home, 12, "rest")]
 
     def solve_first_reachable(self, waypoints_by_yaw: list[list[tuple[str, np.ndarray, np.ndarray]]]
                               ) -> dict[str, np.ndarray]:

@@ -15,10 +15,8 @@ import numpy as np
 from gym_cyclemanip.counting import ContactOnsetCounter
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.ik import top_down_rotation
-from gym_cyclemanip.piper import GRIPPER_MAX
 from gym_cyclemanip.scene import SUBSTEPS, TABLE_Z
 from gym_cyclemanip.tasks.base import CyclicTask
-from gym_cyclemanip.workcell import home_joint_vector
 
 HANDLE_HALF = 0.012  # half thickness of the square handle
 GRASP_ABOVE_CENTRE = 0.022  # tcp above the handle's centre line, so the pads clear the table by ~4 mm
@@ -171,24 +169,13 @@ class BlockHammering(CyclicTask):
              for yaw in (self.hammer_yaw + np.pi / 2, self.hammer_yaw - np.pi / 2)])
 
     def expert_segments(self, wp: dict[str, np.ndarray], target_cycles: int) -> list[Segment]:
-        q, opened, closed = self.joint_target, GRIPPER_MAX, 0.0
-        home = home_joint_vector()
-        segs = [
-            Segment(q(wp["pre"], opened), 24, "reach"),
-            Segment(q(wp["grasp"], opened), 12, "descend"),
-            Segment(q(wp["grasp"], closed), 10, "grasp"),
+        q, closed = self.joint_target, 0.0
+        segs = self.pick_segments(wp) + [
             Segment(q(wp["lift"], closed), 12, "lift"),
             Segment(q(wp["up"], closed), 20, "carry"),
         ]
         for k in range(target_cycles):
             segs.append(Segment(q(wp["down"], closed), HALF_STRIKE_STEPS, f"strike {k + 1}"))
             segs.append(Segment(q(wp["up"], closed), HALF_STRIKE_STEPS, f"strike {k + 1}", ends_cycle=True))
-        segs += [
-            Segment(q(wp["lift"], closed), 20, "carry back"),
-            Segment(q(wp["place"], closed), 12, "place"),
-            Segment(q(wp["place"], opened), 8, "release"),
-            Segment(q(wp["pre"], opened), 10, "withdraw"),
-            Segment(home, 20, "return"),
-            Segment(home, 12, "rest"),
-        ]
-        return segs
+        segs.append(Segment(q(wp["lift"], closed), 20, "carry back"))
+        return segs + self.put_back_segments(wp, "place", 12)

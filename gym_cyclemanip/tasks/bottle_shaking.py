@@ -20,10 +20,8 @@ import numpy as np
 from gym_cyclemanip.counting import PeakCounter, principal_projection
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.ik import top_down_rotation
-from gym_cyclemanip.piper import GRIPPER_MAX
 from gym_cyclemanip.scene import TABLE_Z
 from gym_cyclemanip.tasks.base import CyclicTask
-from gym_cyclemanip.workcell import home_joint_vector
 
 SHAKE_LIFT = 0.10  # the bottle is lifted this far before shaking
 SHAKE_TILT = np.deg2rad(20)  # the expert tips the bottle this far (toward its arm) on each shake
@@ -118,25 +116,12 @@ class BottleShaking(CyclicTask):
         return self.solve_first_reachable(candidates)
 
     def expert_segments(self, wp: dict[str, np.ndarray], target_cycles: int) -> list[Segment]:
-        q, opened, closed = self.joint_target, GRIPPER_MAX, 0.0
-        home = home_joint_vector()
-        segs = [
-            Segment(q(wp["pre"], opened), 24, "reach"),
-            Segment(q(wp["grasp"], opened), 12, "descend"),
-            Segment(q(wp["grasp"], closed), 10, "grasp"),
-            Segment(q(wp["lift"], closed), 16, "lift"),
-        ]
+        q, closed = self.joint_target, 0.0
+        segs = self.pick_segments(wp) + [Segment(q(wp["lift"], closed), 16, "lift")]
         for k in range(target_cycles):
             segs.append(Segment(q(wp["swing"], closed), HALF_SHAKE_STEPS, f"shake {k + 1}"))
             segs.append(Segment(q(wp["lift"], closed), HALF_SHAKE_STEPS, f"shake {k + 1}", ends_cycle=True))
-        segs += [
-            Segment(q(wp["grasp"], closed), 16, "place"),
-            Segment(q(wp["grasp"], opened), 8, "release"),
-            Segment(q(wp["pre"], opened), 10, "withdraw"),
-            Segment(home, 20, "return"),
-            Segment(home, 12, "rest"),
-        ]
-        return segs
+        return segs + self.put_back_segments(wp, "grasp", 16)
 
 
 def shake_peaks(axis_xy: np.ndarray) -> list[int]:
