@@ -1,8 +1,11 @@
 """Head-camera RGB-D in one render pass, and the world-frame point cloud built from it.
 
-`mujoco.Renderer` needs two passes for RGB and depth; rendering once with `mjr_render` and reading both
-buffers with `mjr_readPixels` halves the cost (notes/mujoco-sim.md §1, pitfall 2). MuJoCo >= 3 writes a
-reversed-Z depth buffer, linearised here the way `mujoco.Renderer` does internally (pitfall 1).
+Why not `mujoco.Renderer`: it needs two passes for RGB and depth, while one `mjr_render` followed by one
+`mjr_readPixels` of both buffers halves the cost (notes/mujoco-sim.md §1, pitfall 2); and it takes its
+GL backend from MUJOCO_GL as it was when `mujoco` was first imported, so a user who imported mujoco
+before this package would get GLFW and crash without a display. This class opens its own headless
+context (EGL unless MUJOCO_GL says osmesa or glfw) whatever the import order.
+MuJoCo >= 3 writes a reversed-Z depth buffer, linearised here the way `mujoco.Renderer` does (pitfall 1).
 """
 
 from __future__ import annotations
@@ -21,6 +24,19 @@ CROP_Y = (-0.45, 0.45)
 CROP_Z_ABOVE_TABLE = (-0.005, 0.8)
 
 
+def _gl_context(width: int, height: int):
+    backend = os.environ.get("MUJOCO_GL", "egl").lower()
+    if backend == "osmesa":
+        from mujoco.osmesa import GLContext
+    elif backend in ("glfw", "glx"):
+        from mujoco.glfw import GLContext
+    else:
+        from mujoco.egl import GLContext
+    ctx = GLContext(width, height)
+    ctx.make_current()
+    return ctx
+
+
 class RGBDCamera:
     """Render RGB and metric depth from one named camera of a model, and unproject to a point cloud."""
 
@@ -28,7 +44,16 @@ class RGBDCamera:
         self.model = model
         self.width, self.height = width, height
         self.camera_id = model.camera(camera).id
-        self._renderer = mujoco.Renderer(model, height=height, width=width)
+        self._gl = _gl_context(width, height)
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._context.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR  # the reversed-Z mapping below
+        self._scene = mujoco.MjvScene(model, maxgeom=1000)
+        self._option = mujoco.MjvOption()
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = self.camera_id
+        self._rect = mujoco.MjrRect(0, 0, width, height)
         self._rgb = np.empty((height, width, 3), np.uint8)
         self._zbuf = np.empty((height, width), np.float32)
         extent = model.stat.extent
@@ -41,20 +66,24 @@ class RGBDCamera:
         # Pixel rays in the camera frame (x right, y up, looking along -z), per unit of depth.
         self._rays = np.stack([(u - width / 2) / fy, -(v - height / 2) / fy, -np.ones_like(u)], -1)
 
+    def _draw(self, data: mujoco.MjData) -> None:
+        self._gl.make_current()  # several envs (each with a context) may share a process
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjr_render(self._rect, self._scene, self._context)
+
     def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Return (rgb HxWx3 uint8, depth HxW float32 metres along the optical axis)."""
-        r = self._renderer
-        r.update_scene(data, camera=self.camera_id)
-        mujoco.mjr_render(r._rect, r._scene, r._mjr_context)
-        mujoco.mjr_readPixels(self._rgb, self._zbuf, r._rect, r._mjr_context)
+        self._draw(data)
+        mujoco.mjr_readPixels(self._rgb, self._zbuf, self._rect, self._context)
         rgb = np.flipud(self._rgb).copy()
         depth = (self._d / (np.flipud(self._zbuf) + self._c)).astype(np.float32)
         return rgb, depth
 
     def render_rgb(self, data: mujoco.MjData) -> np.ndarray:
-        r = self._renderer
-        r.update_scene(data, camera=self.camera_id)
-        return r.render()
+        self._draw(data)
+        mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
+        return np.flipud(self._rgb).copy()
 
     def point_cloud(self, data: mujoco.MjData, rgb: np.ndarray, depth: np.ndarray, n_points: int,
                     rng: np.random.Generator, table_z: float) -> np.ndarray:
@@ -90,4 +119,14 @@ class RGBDCamera:
         return np.concatenate([pts.astype(np.float32), colors], axis=1)
 
     def close(self) -> None:
-        self._renderer.close()
+        if self._gl is not None:
+            self._gl.make_current()
+            self._context.free()
+            self._gl.free()
+            self._gl = None
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: the GL library may already be gone
+            pass

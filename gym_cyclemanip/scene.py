@@ -85,13 +85,13 @@ def build_scene(add_objects: Callable[[mujoco.MjSpec], None] | None = None,
         frame.attach_body(arm.body("arm_base_link"), f"{side}/", "")
 
     # Head camera behind and above the arms, looking at the middle of the workspace.
-    cam_pos = np.array([0.0, -0.5, TABLE_Z + 0.8])
-    target = np.array([0.0, 0.02, TABLE_Z])
+    cam_pos = np.array([0.0, -0.72, TABLE_Z + 0.85])
+    target = np.array([0.0, -0.02, TABLE_Z])
     forward = (target - cam_pos) / np.linalg.norm(target - cam_pos)
     right = np.cross(forward, [0, 0, 1.0])
     right /= np.linalg.norm(right)
     up = np.cross(right, forward)
-    world.add_camera(name=HEAD_CAMERA, pos=cam_pos, fovy=58,
+    world.add_camera(name=HEAD_CAMERA, pos=cam_pos, fovy=50,
                      xyaxes=[*right, *up])  # MuJoCo cameras look along their -z
 
     if add_objects is not None:

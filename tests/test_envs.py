@@ -123,3 +123,19 @@ def test_expert_episode_terminates_with_success_and_live_count(task):
     assert info["cycle_report"]["counted_cycles"] == 3
     assert counts == sorted(counts) and counts[-1] == 3  # the live count only grows
     assert len(info["cycle_report"]["cycle_steps"]) == 3
+
+
+def test_renders_headless_even_if_mujoco_was_imported_first():
+    """MUJOCO_GL unset and `mujoco` imported before the package: still EGL, no display needed."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import mujoco, gymnasium as gym, gym_cyclemanip\n"
+            "env = gym.make('gym_cyclemanip/BottleShaking-v0', obs_type='point_cloud', image_size=64)\n"
+            "obs, _ = env.reset(seed=0)\n"
+            "print(env.render().shape, round(float(obs['point_cloud'][:, 2].min()), 2))\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "(64, 64, 3) 0.75" in out.stdout

@@ -115,20 +115,20 @@ def test_bad_arguments_are_clear_errors(tmp_path, dataset):
 
 def test_interrupted_run_never_looks_complete_and_reruns(tmp_path):
     root = tmp_path / "cut"
-    args = [str(BIN / "cyclemanip"), "generate", "--task", "bottle_shaking", "--episodes", "6",
+    args = [str(BIN / "cyclemanip"), "generate", "--task", "bottle_shaking", "--episodes", "12",
             "--root", str(root), "--repo-id", "local/cut", "--workers", "2", *SMALL]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     partial = root.with_name("cut.partial")
     deadline = time.time() + 120
     while not (partial / "dataset" / "meta" / "info.json").exists() and time.time() < deadline:
         time.sleep(0.2)
-    time.sleep(2.0)
+    time.sleep(1.0)  # 12 episodes take far longer than this on any machine
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not root.exists() and partial.exists()
     cli(*args[1:])
     assert root.exists() and not partial.exists()
-    assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 6
+    assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 12
 
 
 def test_push_without_token_or_network_keeps_the_dataset(dataset, tmp_path):
