@@ -2,7 +2,7 @@
 
     cyclemanip generate --task bottle_shaking --episodes 100 --cycles 1-8 --root DIR --repo-id ORG/NAME
                         [--workers 2] [--seed 0] [--push-to-hub] [--overwrite]
-    cyclemanip stats --root DIR              cycle statistics of a generated dataset
+    cyclemanip stats --root DIR [--plot F]   cycle statistics of a generated dataset (and a PNG)
     cyclemanip push --root DIR --repo-id ORG/NAME [--private]
     cyclemanip generate --task all ...       one dataset per task, in ROOT/<task>
     cyclemanip demo [--out DIR]              a small dataset of each task, then its statistics
@@ -69,8 +69,14 @@ def _print_stats(root: Path) -> None:
 
 
 def _stats(args) -> int:
+    from lerobot_cyclemanip.cards import load_generation_record
+
     try:
         _print_stats(Path(args.root))
+        if args.plot:
+            from lerobot_cyclemanip.plots import plot_cycle_statistics
+
+            print(f"plot written to {plot_cycle_statistics(load_generation_record(Path(args.root)), args.plot)}")
     except FileNotFoundError as err:
         raise SystemExit(f"error: {err}") from None
     return 0
@@ -125,6 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("stats", help="cycle statistics of a generated dataset")
     s.add_argument("--root", required=True)
+    s.add_argument("--plot", help="also draw the cycle timeline of every episode into this PNG")
     s.set_defaults(func=_stats)
 
     u = sub.add_parser("push", help="push a generated dataset to the Hugging Face Hub")

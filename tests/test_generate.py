@@ -76,10 +76,15 @@ def test_dataset_layout_labels_and_card(dataset):
     assert "peaks of the held bottle" in card and "task_categories" in card
 
 
-def test_stats_command(dataset):
+def test_stats_command_and_plot(dataset, tmp_path):
+    from PIL import Image
+
     root, _ = dataset
-    out = cli("stats", "--root", root).stdout
+    out = cli("stats", "--root", root, "--plot", tmp_path / "cycles.png").stdout
     assert "bottle_shaking: 4 episodes" in out and "evaluator agreement 100.0%" in out
+    assert "plot written to" in out
+    with Image.open(tmp_path / "cycles.png") as im:
+        assert im.size[0] > 500 and im.size[1] > 200
 
 
 def test_same_command_same_dataset_with_any_worker_count(tmp_path):
