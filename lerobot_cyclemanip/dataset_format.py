@@ -1,4 +1,4 @@
-"""The LeRobotDataset v3 schema of cyclemanip datasets, and the writer of one shard of episodes.
+"""The LeRobotDataset v3 schema of cyclemanip datasets, and the writer that appends recorded episodes.
 
 Columns (per frame, 20 fps):
     observation.state        float32 (14)   joint positions [left 6, left gripper, right 6, right gripper]
@@ -45,7 +45,7 @@ def dataset_features(image_size: int, n_points: int) -> dict:
     }
 
 
-class ShardWriter:
+class EpisodeWriter:
     """Write recorded episodes (RecordedEpisode) into one LeRobotDataset at `root`, finalized on exit."""
 
     def __init__(self, root: Path, repo_id: str, image_size: int, n_points: int):
@@ -53,7 +53,7 @@ class ShardWriter:
         self.features = dataset_features(image_size, n_points)
         self._ds = None
 
-    def __enter__(self) -> "ShardWriter":
+    def __enter__(self) -> "EpisodeWriter":
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         # Streaming encoding feeds frames to the AV1 encoder as they come instead of writing PNGs first.

@@ -63,15 +63,15 @@ def parse_cycles(text: str) -> tuple[int, int]:
 _WORKER_ENV = None
 
 
-def quiet_encoders() -> None:
-    """Keep the SVT-AV1 banner and libav's per-file notices out of the progress output."""
+def quiet_libraries() -> None:
+    """Keep the SVT-AV1 banner, libav's per-file notices and the `datasets` per-episode "Map" bars out
+    of the progress output, so that the one progress bar left is ours."""
     os.environ.setdefault("SVT_LOG", "1")  # errors only
-    try:
-        import av
+    import av
+    import datasets
 
-        av.logging.set_level(av.logging.ERROR)
-    except ImportError:
-        pass
+    av.logging.set_level(av.logging.ERROR)
+    datasets.disable_progress_bars()
 
 
 def _worker_init(plan: GenerationPlan) -> None:
@@ -105,9 +105,9 @@ def generate(plan: GenerationPlan, root: Path, workers: int = 2, overwrite: bool
              command: str | None = None, show_progress: bool = True) -> Path:
     """Generate the dataset of `plan` at `root` (see the module docstring). Returns `root`."""
     from lerobot_cyclemanip.cards import write_card
-    from lerobot_cyclemanip.dataset_format import ShardWriter
+    from lerobot_cyclemanip.dataset_format import EpisodeWriter
 
-    quiet_encoders()
+    quiet_libraries()
     root = Path(root)
     if root.exists() and not overwrite:
         raise FileExistsError(f"{root} already exists; pass --overwrite to replace it or choose another --root")
@@ -120,8 +120,9 @@ def generate(plan: GenerationPlan, root: Path, workers: int = 2, overwrite: bool
     episodes = []
     jobs = [(plan, i) for i in range(plan.episodes)]
     ctx = mp.get_context("spawn")
+    writer = EpisodeWriter(data_dir, plan.repo_id, plan.image_size, plan.n_points)
     with tqdm(total=plan.episodes, desc=f"{plan.task}", unit="ep", disable=not show_progress,
-              file=sys.stderr) as bar, ShardWriter(data_dir, plan.repo_id, plan.image_size, plan.n_points) as writer:
+              file=sys.stderr) as bar, writer:
         with ctx.Pool(processes=max(1, min(workers, plan.episodes)), initializer=_worker_init,
                       initargs=(plan,)) as pool:
             for ep in pool.imap(_record, jobs):  # ordered: episode i is always the dataset's episode i
