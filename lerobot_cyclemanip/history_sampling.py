@@ -1,5 +1,6 @@
 """Cost-aware sampling of the high-overhead history frames (CycleManip §3, "Effective Historical
-Perception"): which K past frames of an episode a policy looks at, when it has seen t frames.
+Perception"): which K past frames of an episode a policy looks at, when it has seen t frames; plus
+the two label/feature helpers of the same section (`progress_bins`, `pose_differences`).
 
     history_indices(t, k=6, strategy="binary")   -> k frame indices in [0, t), relative to episode start
 
@@ -82,3 +83,24 @@ def history_indices(t: int, k: int = 6, strategy: str = "binary") -> np.ndarray:
     else:
         raise ValueError(f"unknown history strategy {strategy!r}; choose one of {STRATEGIES}")
     return np.asarray(idx, dtype=np.int64)
+
+
+def progress_bins(frame_index, episode_length, n_bins: int = 10) -> np.ndarray:
+    """Progress class of frames for the auxiliary head: floor(n_bins * (c + 1) / T), clamped to
+    [0, n_bins - 1], for frame c of an episode of T frames (the per-frame progress the paper describes;
+    notes/reference-implementation.md §4.5 recommends exactly this over the authors' per-episode
+    `loop_now` artefact)."""
+    c = np.asarray(frame_index, dtype=np.int64)
+    length = np.asarray(episode_length, dtype=np.int64)
+    if np.any(length < 1) or np.any(c < 0) or np.any(c >= length):
+        raise ValueError("need 0 <= frame_index < episode_length")
+    return np.minimum(n_bins * (c + 1) // length, n_bins - 1)
+
+
+def pose_differences(poses: np.ndarray) -> np.ndarray:
+    """First-order differences of a (T, D) low-dim history with a zero row first (same length T):
+    what the low-overhead history encoder sees, so that it is invariant to where the episode started."""
+    poses = np.asarray(poses, dtype=np.float32)
+    if poses.ndim != 2 or len(poses) == 0:
+        raise ValueError(f"need a (T, D) history with T >= 1, got shape {poses.shape}")
+    return np.concatenate([np.zeros_like(poses[:1]), np.diff(poses, axis=0)], axis=0)

@@ -1,5 +1,6 @@
 """The high-overhead history sampler: the authors' published table, the edge cases, the ablations."""
 
+import numpy as np
 import pytest
 
 from lerobot_cyclemanip.history_sampling import history_indices
@@ -47,3 +48,25 @@ def test_bad_input():
         history_indices(5, strategy="random")
     with pytest.raises(ValueError, match="k must be"):
         history_indices(5, k=0)
+
+
+def test_progress_bins():
+    from lerobot_cyclemanip.history_sampling import progress_bins
+
+    assert progress_bins(np.arange(10), 10).tolist() == [1, 2, 3, 4, 5, 6, 7, 8, 9, 9]
+    bins = progress_bins(np.arange(200), 200)
+    assert bins[0] == 0 and bins[-1] == 9 and np.all(np.diff(bins) >= 0)
+    assert np.bincount(bins).tolist() == [19, 20, 20, 20, 20, 20, 20, 20, 20, 21]
+    with pytest.raises(ValueError):
+        progress_bins(5, 5)
+
+
+def test_pose_differences():
+    from lerobot_cyclemanip.history_sampling import pose_differences
+
+    poses = np.cumsum(np.ones((5, 3)), axis=0) + 7.0
+    d = pose_differences(poses)
+    assert d.shape == (5, 3) and np.all(d[0] == 0) and np.all(d[1:] == 1)
+    np.testing.assert_allclose(np.cumsum(d, axis=0) + poses[0], poses)
+    with pytest.raises(ValueError):
+        pose_differences(np.zeros((0, 3)))
