@@ -64,8 +64,9 @@ _WORKER_ENV = None
 
 
 def quiet_libraries() -> None:
-    """Keep the SVT-AV1 banner, libav's per-file notices and the `datasets` per-episode "Map" bars out
-    of the progress output, so that the one progress bar left is ours."""
+    """Keep the SVT-AV1 banner and the `datasets` per-episode "Map" bars out of the progress output.
+    libav's one-line "Starting second pass" notice per episode still shows: LeRobot's encoder restores
+    libav's default log callback after every video file, which cannot be overridden from outside."""
     os.environ.setdefault("SVT_LOG", "1")  # errors only
     import av
     import datasets
