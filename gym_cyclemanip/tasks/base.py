@@ -41,6 +41,7 @@ class CyclicTask(ABC):
     object_body: ClassVar[str]  # the key object whose pose is recorded
     counting_signal: ClassVar[str]  # one line for the docs
     end_condition_text: ClassVar[str]
+    arms: ClassVar[str] = "one (left or right, from the seed)"  # which arms the task uses, for the docs
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
