@@ -20,7 +20,7 @@ import numpy as np
 from gym_cyclemanip.counting import CycleReport, failure_reason
 from gym_cyclemanip.expert import ExpertPlanningError, Segment, SegmentExpert
 from gym_cyclemanip.piper import GRIPPER_MAX
-from gym_cyclemanip.scene import ARM_X
+from gym_cyclemanip.scene import ARM_X, ARMS
 from gym_cyclemanip.workcell import HOME_ARM_Q, Workcell, home_joint_vector
 
 LIFT_DETECT = 0.03  # the object counts as lifted once held and this far above where it rested
@@ -42,6 +42,16 @@ class CyclicTask(ABC):
     counting_signal: ClassVar[str]  # one line for the docs
     end_condition_text: ClassVar[str]
     arms: ClassVar[str] = "one (left or right, from the seed)"  # which arms the task uses, for the docs
+    # Two-arm tasks (see "two-arm helpers" below). `bimanual` makes the end condition wait for both
+    # grippers to withdraw above every monitored object; one-arm tasks keep the defaults.
+    bimanual: ClassVar[bool] = False
+    # Further free bodies an arm holds during the task (a second knife, the held carrot). Each is
+    # monitored like the key object: a fall after handling is a drop, and at the end it must be released,
+    # back at its rest height and still. They need not have been lifted (a carrot held down is not).
+    extra_held_bodies: ClassVar[tuple[str, ...]] = ()
+    # The key object counts as handled ("lifted") once held this far above its rest height; a task whose
+    # object stays on the table (a rolling pin) sets -inf, so that holding it is enough.
+    lift_detect: ClassVar[float] = LIFT_DETECT
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
@@ -117,15 +127,17 @@ class CyclicTask(ABC):
                 Segment(home, 20, "return"),
                 Segment(home, 12, "rest")]
 
-    def solve_first_reachable(self, waypoints_by_yaw: list[list[tuple[str, np.ndarray, np.ndarray]]]
-                              ) -> dict[str, np.ndarray]:
+    def solve_first_reachable(self, waypoints_by_yaw: list[list[tuple[str, np.ndarray, np.ndarray]]],
+                              side: str | None = None) -> dict[str, np.ndarray]:
         """Solve each candidate list of (name, position, rotation) in turn; return the first list whose
-        every waypoint is reachable (warm-starting each IK from the previous solution)."""
+        every waypoint is reachable (warm-starting each IK from the previous solution). `side` picks
+        the arm (default: the task's `self.side`)."""
+        side = self.side if side is None else side
         why = "no candidate"
         for candidate in waypoints_by_yaw:
             sols, seed = {}, HOME_ARM_Q
             for key, pos, rot in candidate:
-                res = self.wc.ik(self.side, pos, rot, seed)
+                res = self.wc.ik(side, pos, rot, seed)
                 if not res.ok:
                     why = (f"waypoint '{key}' unreachable ({res.pos_error * 100:.1f} cm, "
                            f"{np.rad2deg(res.rot_error):.1f} deg)")
@@ -139,6 +151,51 @@ class CyclicTask(ABC):
         """Upper bound of the key object's highest point (world z), from its geoms' bounding spheres."""
         d = self.wc.data
         return float(max(d.geom_xpos[g][2] + self.wc.model.geom_rbound[g] for g in self.object_geoms))
+
+    # ---- two-arm helpers ---------------------------------------------------------------------
+    # A bimanual expert moves both arms in the same segments; these build its 14-D targets and the
+    # shared pick and put-back phases. `wps` maps "left"/"right" to that arm's waypoint dict.
+    def arms_target(self, left: tuple[np.ndarray, float] | None = None,
+                    right: tuple[np.ndarray, float] | None = None) -> np.ndarray:
+        """14-D target from per-arm (arm_q, gripper) pairs; an arm given as None stays at home, open."""
+        v = home_joint_vector()
+        for i, pose in ((0, left), (7, right)):
+            if pose is not None:
+                v[i:i + 6], v[i + 6] = pose[0], pose[1]
+        return v
+
+    def both_target(self, wps: dict[str, dict[str, np.ndarray]], key_left: str, grip_left: float,
+                    key_right: str | None = None, grip_right: float | None = None) -> np.ndarray:
+        """Both arms at their own waypoints (the right arm's key and gripper default to the left's)."""
+        key_right = key_left if key_right is None else key_right
+        grip_right = grip_left if grip_right is None else grip_right
+        return self.arms_target((wps["left"][key_left], grip_left), (wps["right"][key_right], grip_right))
+
+    def pick_segments_both(self, wps: dict[str, dict[str, np.ndarray]]) -> list[Segment]:
+        """Both arms reach above their objects, descend and close together (each has "pre", "grasp")."""
+        q = self.both_target
+        return [Segment(q(wps, "pre", GRIPPER_MAX), 24, "reach"),
+                Segment(q(wps, "grasp", GRIPPER_MAX), 12, "descend"),
+                Segment(q(wps, "grasp", 0.0), 10, "grasp")]
+
+    def put_back_segments_both(self, wps: dict[str, dict[str, np.ndarray]], place: str,
+                               place_steps: int) -> list[Segment]:
+        """Both arms lower their objects onto waypoint `place`, open, withdraw to "pre" and go home."""
+        q, home = self.both_target, home_joint_vector()
+        return [Segment(q(wps, place, 0.0), place_steps, "place"),
+                Segment(q(wps, place, GRIPPER_MAX), 8, "release"),
+                Segment(q(wps, "pre", GRIPPER_MAX), 10, "withdraw"),
+                Segment(home, 20, "return"),
+                Segment(home, 12, "rest")]
+
+    def geoms_top_z(self, geoms) -> float:
+        """Upper bound of the highest point (world z) of some geoms, from their bounding spheres."""
+        d = self.wc.data
+        return float(max(d.geom_xpos[g][2] + self.wc.model.geom_rbound[g] for g in geoms))
+
+    def extra_details(self) -> dict:
+        """Task-specific entries for the report's `details` (e.g. per-knife counts)."""
+        return {}
 
     # ---- shared machinery --------------------------------------------------------------------
     @property
@@ -160,6 +217,7 @@ class CyclicTask(ABC):
         self.end_condition_met = False
         self._end_why = "the object was never lifted"
         self.step_count = 0
+        self.extra_monitors = [HeldBodyMonitor(wc, name) for name in self.extra_held_bodies]
 
     def object_pose(self) -> np.ndarray:
         """Key object pose: position (3) and quaternion wxyz (4)."""
@@ -173,11 +231,14 @@ class CyclicTask(ABC):
         held = wc.held_by_any(self.object_geoms)
         self.held = held
         height = float(wc.data.xpos[self.object_id][2]) - self.rest_z
-        if held and height > LIFT_DETECT:
+        if held and height > self.lift_detect:
             self.lifted = True
         self._unheld_high = self._unheld_high + 1 if (self.lifted and not held and height > DROP_HEIGHT) else 0
         if self._unheld_high >= DROP_STEPS:
             self.dropped = True
+        for monitor in self.extra_monitors:
+            if monitor.update():
+                self.dropped = True
         self.detector_control_step(self.step_count)
         ok, why = self._end_condition(held, height)
         self._rest_count = self._rest_count + 1 if ok else 0
@@ -199,10 +260,19 @@ class CyclicTask(ABC):
         speed = float(np.linalg.norm(wc.data.cvel[self.object_id][3:]))
         if speed > REST_SPEED_OBJECT:
             return False, "the object is still moving"
+        for monitor in self.extra_monitors:
+            rested, why = monitor.at_rest()
+            if not rested:
+                return False, why
         for side in wc.arms:
             if wc.arm_speed(side) > REST_SPEED_ARM:
                 return False, f"the {side} arm is still moving"
-        if wc.tcp(self.side)[2] < self.object_top_z() + TCP_CLEARANCE:
+        if self.bimanual:
+            top = max([self.object_top_z()] + [self.geoms_top_z(m.geoms) for m in self.extra_monitors])
+            for side in ARMS:
+                if wc.tcp(side)[2] < top + TCP_CLEARANCE:
+                    return False, f"the {side} gripper has not withdrawn from the objects"
+        elif wc.tcp(self.side)[2] < self.object_top_z() + TCP_CLEARANCE:
             return False, "the gripper has not withdrawn from the object"
         return True, ""
 
@@ -219,5 +289,45 @@ class CyclicTask(ABC):
             steps=int(self.step_count),
             failure=None if success else failure_reason(target_cycles, counted, self.end_condition_met,
                                                         self.dropped, self._end_why),
-            details={"arm": self.side, "dropped": bool(self.dropped), "lifted": bool(self.lifted)},
+            details={"arm": self.side, "dropped": bool(self.dropped), "lifted": bool(self.lifted),
+                     **self.extra_details()},
         )
+
+
+class HeldBodyMonitor:
+    """Drop and rest monitor of one further held body (`CyclicTask.extra_held_bodies`), with the same
+    thresholds as the key object's monitor."""
+
+    def __init__(self, wc: Workcell, body: str):
+        self.wc, self.name = wc, body
+        self.body_id = wc.model.body(body).id
+        self.geoms = [g for g in range(wc.model.ngeom) if wc.model.geom_bodyid[g] == self.body_id]
+        self.rest_z = float(wc.data.xpos[self.body_id][2])
+        self.handled = False  # held at least once
+        self.held = False
+        self.dropped = False
+        self._unheld_high = 0
+
+    @property
+    def height(self) -> float:
+        return float(self.wc.data.xpos[self.body_id][2]) - self.rest_z
+
+    def update(self) -> bool:
+        """Sample once per control step; returns True once the body has been dropped."""
+        self.held = self.wc.held_by_any(self.geoms)
+        self.handled |= self.held
+        high = self.handled and not self.held and self.height > DROP_HEIGHT
+        self._unheld_high = self._unheld_high + 1 if high else 0
+        if self._unheld_high >= DROP_STEPS:
+            self.dropped = True
+        return self.dropped
+
+    def at_rest(self) -> tuple[bool, str]:
+        """The end-condition part for this body: released, back at its rest height, still."""
+        if self.held:
+            return False, f"the {self.name} is still held"
+        if abs(self.height) > REST_HEIGHT:
+            return False, f"the {self.name} is not back at its rest height"
+        if float(np.linalg.norm(self.wc.data.cvel[self.body_id][3:])) > REST_SPEED_OBJECT:
+            return False, f"the {self.name} is still moving"
+        return True, ""
