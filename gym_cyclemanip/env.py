@@ -82,6 +82,11 @@ class CycleManipEnv(gym.Env):
             n = int(rng.integers(self.min_cycles, self.max_cycles + 1))
         elif isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"target_cycles must be an integer >= 1, got {n!r}")
+        fixed = getattr(self.task_cls, "fixed_cycles", None)
+        if fixed is not None:
+            # The task defines its own count (MorseTapping: SOS is nine taps). A requested count is
+            # validated above, then ignored, so that `generate --task all` can pass one range to all.
+            n = fixed
         self.target_cycles = int(n)
         self.cyclic_task = self.task_cls(rng)
         model = build_scene(self.cyclic_task.add_objects, self.width, self.height)
@@ -156,6 +161,8 @@ class CycleManipEnv(gym.Env):
             "target_cycles": self.target_cycles,
             "cycles_done": done,
             "is_success": bool(self.cyclic_task.end_condition_met and done == self.target_cycles
-                               and not self.cyclic_task.dropped),
+                               and not self.cyclic_task.dropped
+                               # a task's own further requirement (MorseTapping: the SOS pattern)
+                               and getattr(self.cyclic_task, "extra_success", lambda: True)()),
             "task": self.task_description,
         }
