@@ -2,3 +2,11 @@
 and nothing else, so this module imports the parts that register themselves with LeRobot."""
 
 from lerobot_cyclemanip import lerobot_env  # noqa: F401  registers --env.type=cyclemanip
+from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig  # registers --policy.type
+from lerobot_policy_cyclemanip.modeling_cyclemanip import CycleManipPolicy
+from lerobot_policy_cyclemanip.processor_cyclemanip import (  # registers the history step for checkpoints
+    CycleManipHistoryStep,
+    make_cyclemanip_pre_post_processors,
+)
+
+__all__ = ["CycleManipConfig", "CycleManipPolicy", "CycleManipHistoryStep", "make_cyclemanip_pre_post_processors"]

@@ -1,0 +1,271 @@
+"""The `cyclemanip` policy: CycleManip (paper §3) as a LeRobot policy.
+
+    high-overhead frames  K x (B, N, C) clouds or images --PointCloudEncoder/ResNet--> K x F_high --+
+    dense history         all past ee-pose differences  --DenseHistoryEncoder (CLS)-> F_hist ------+-> fusion MLP -> f_lh
+    recent states         the last R joint states       --RecentStateEncoder-------> F_recent ----+       |
+                                                                                         progress head <---+  (10-way CE, x0.1)
+    instruction           frozen text encoder (cached) --> projection -> F_lang --+
+    global condition = [f_lh, F_lang] --> LeRobot's FiLM 1-D UNet, DDIM (100 train / 10 inference steps)
+
+Training batches carry the per-sample history that `CycleManipHistoryStep` (processor_cyclemanip.py)
+attaches; `select_action` keeps the episode's history itself: every new frame's high-overhead input is
+encoded once and the feature cached, so a step costs the same at t = 10 and t = 1000 except for the small
+dense-history Transformer. Cycle counts and progress labels are training targets only; nothing at inference
+reads them.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812
+from lerobot.policies.diffusion.modeling_diffusion import (
+    DiffusionConditionalUnet1d,
+    DiffusionRgbEncoder,
+    _make_noise_scheduler,
+)
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION
+from lerobot.utils.import_utils import require_package
+from torch import Tensor, nn
+
+from lerobot_cyclemanip.history_sampling import history_indices
+from lerobot_policy_cyclemanip import language
+from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig
+from lerobot_policy_cyclemanip.encoders import (
+    DenseHistoryEncoder,
+    PointCloudEncoder,
+    RecentStateEncoder,
+    pose_differences_recent_first,
+)
+from lerobot_policy_cyclemanip.history_store import pose_difference_std
+from lerobot_policy_cyclemanip.processor_cyclemanip import PROGRESS_LABEL, pad_key
+
+
+class CycleManipModel(nn.Module):
+    """Encoders, fusion, progress head and the diffusion head; knows nothing about episodes."""
+
+    def __init__(self, config: CycleManipConfig):
+        super().__init__()
+        self.config = c = config
+        if c.uses_image_history:
+            self.high_encoder = DiffusionRgbEncoder(c)
+            high_dim = self.high_encoder.feature_dim
+        else:
+            channels = 6 if c.use_pc_color else 3
+            self.high_encoder = PointCloudEncoder(channels, c.point_feature_dim)
+            high_dim = c.point_feature_dim
+            # Per-channel range of the clouds, from the dataset stats (set by the policy; saved with it).
+            self.register_buffer("points_low", -torch.ones(channels))
+            self.register_buffer("points_high", torch.ones(channels))
+        fused_in = c.n_high_frames * high_dim
+        recent_dim = c.input_features[c.recent_key].shape[0]
+        self.recent_encoder = RecentStateEncoder(recent_dim, c.recent_feature_dim)
+        fused_in += c.recent_feature_dim
+        if c.use_history:
+            hist_dim = c.input_features[c.history_key].shape[0]
+            self.history_encoder = DenseHistoryEncoder(
+                hist_dim, c.history_feature_dim, c.history_d_model, c.history_layers, c.history_heads,
+                c.history_ff, c.history_dropout, c.history_patch, c.max_history)
+            # Within-episode std of the differences (set by the policy from the dataset; saved with it).
+            self.register_buffer("history_diff_std", torch.ones(hist_dim))
+            fused_in += c.history_feature_dim
+        self.fusion = nn.Sequential(nn.Linear(fused_in, c.fusion_dim), nn.Mish(), nn.Linear(c.fusion_dim, c.fusion_dim))
+        self.progress_head = nn.Linear(c.fusion_dim, c.progress_bins) if c.use_progress_head else None
+        text_dim = language.embedding_dim(c.language_encoder, c.language_model)
+        self.language_proj = (nn.Sequential(nn.Linear(text_dim, c.language_dim), nn.ReLU(),
+                                            nn.Linear(c.language_dim, c.language_dim)) if text_dim else None)
+        cond_dim = c.fusion_dim + (c.language_dim if text_dim else 0)
+        self.unet = DiffusionConditionalUnet1d(c, global_cond_dim=cond_dim)
+        self.noise_scheduler = _make_noise_scheduler(
+            c.noise_scheduler_type, num_train_timesteps=c.num_train_timesteps, beta_start=c.beta_start,
+            beta_end=c.beta_end, beta_schedule=c.beta_schedule, clip_sample=c.clip_sample,
+            clip_sample_range=c.clip_sample_range, prediction_type=c.prediction_type)
+
+    # ---- encoders ----------------------------------------------------------------------------------------
+    def encode_high(self, x: Tensor) -> Tensor:
+        """(B, N, C) clouds or (B, C, H, W) normalised images -> (B, F_high). Leading dims may be extra."""
+        lead = x.shape[:-3] if self.config.uses_image_history else x.shape[:-2]
+        if self.config.uses_image_history:
+            feats = self.high_encoder(x.reshape(-1, *x.shape[-3:]))
+        else:
+            pts = x[..., : self.config.num_points, : self.points_low.shape[0]]
+            mid, half = (self.points_high + self.points_low) / 2, (self.points_high - self.points_low) / 2
+            pts = (pts - mid) / half.clamp_min(1e-6)
+            feats = self.high_encoder(pts.reshape(-1, *pts.shape[-2:]))
+        return feats.reshape(*lead, -1)
+
+    def condition(self, high_feats: Tensor, recent: Tensor, history: Tensor | None, history_pad: Tensor | None,
+                  tasks: list[str] | None) -> tuple[Tensor, Tensor]:
+        """(global condition for the UNet, f_lh for the progress head)."""
+        parts = [high_feats.flatten(1), self.recent_encoder(recent)]
+        if self.config.use_history:
+            diffs = pose_differences_recent_first(history, history_pad) / self.history_diff_std
+            parts.append(self.history_encoder(diffs, history_pad))
+        f_lh = self.fusion(torch.cat(parts, dim=-1))
+        cond = [f_lh]
+        if self.language_proj is not None:
+            if tasks is None:
+                raise ValueError("the cyclemanip policy reads the instruction from batch['task'], which is "
+                                 "missing; pass it, or train with --policy.language_encoder=none")
+            text = language.encode(list(tasks), self.config.language_encoder, self.config.language_model,
+                                   self.config.language_text).to(f_lh.device)
+            cond.append(self.language_proj(text))
+        return torch.cat(cond, dim=-1), f_lh
+
+    # ---- diffusion head -----------------------------------------------------------------------------------
+    def sample(self, cond: Tensor, noise: Tensor | None = None) -> Tensor:
+        """DDIM sampling of a (B, horizon, action_dim) normalised action chunk."""
+        shape = (cond.shape[0], self.config.horizon, self.config.action_feature.shape[0])
+        x = noise if noise is not None else torch.randn(shape, dtype=cond.dtype, device=cond.device)
+        self.noise_scheduler.set_timesteps(self.config.num_inference_steps or self.config.num_train_timesteps)
+        for t in self.noise_scheduler.timesteps:
+            out = self.unet(x, torch.full(x.shape[:1], t, dtype=torch.long, device=x.device), global_cond=cond)
+            x = self.noise_scheduler.step(out, t, x).prev_sample
+        return x
+
+    def diffusion_loss(self, cond: Tensor, actions: Tensor, action_pad: Tensor | None) -> Tensor:
+        eps = torch.randn_like(actions)
+        steps = torch.randint(0, self.noise_scheduler.config.num_train_timesteps, (actions.shape[0],),
+                              device=actions.device).long()
+        pred = self.unet(self.noise_scheduler.add_noise(actions, eps, steps), steps, global_cond=cond)
+        target = eps if self.config.prediction_type == "epsilon" else actions
+        loss = F.mse_loss(pred, target, reduction="none")
+        if self.config.do_mask_loss_for_padding and action_pad is not None:
+            mask = (~action_pad).unsqueeze(-1).to(loss.dtype)
+            return (loss * mask).sum() / (mask.sum() * loss.shape[-1]).clamp_min(1)
+        return loss.mean()
+
+
+class _EpisodeHistory:
+    """What select_action remembers of the current episodes (a batch of envs reset together)."""
+
+    def __init__(self, max_history: int):
+        self.history: deque[Tensor] = deque(maxlen=max_history)  # raw low-dim frames
+        self.recent: list[Tensor] = []  # normalised recent-key frames (only the last few are kept)
+        self.high: list[Tensor] = []  # encoded high-overhead features, one per frame of the episode
+        self.frames = 0
+
+
+class CycleManipPolicy(PreTrainedPolicy):
+    config_class = CycleManipConfig
+    name = "cyclemanip"
+
+    def __init__(self, config: CycleManipConfig, dataset_stats: dict | None = None, dataset_meta=None, **kwargs):
+        require_package("diffusers", extra="diffusion")
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        if dataset_meta is not None and getattr(dataset_meta, "root", None) is not None:
+            # make_policy runs before make_pre_post_processors in lerobot-train and only the policy gets the
+            # metadata; the history step of the preprocessor finds the dataset through the config.
+            config.dataset_root, config.dataset_repo_id = str(dataset_meta.root), dataset_meta.repo_id
+        self.model = CycleManipModel(config)
+        self._set_scales(dataset_stats, dataset_meta)
+        self.reset()
+
+    def _set_scales(self, dataset_stats, dataset_meta) -> None:
+        """Input scales that the normaliser does not cover, from the dataset (a loaded checkpoint then
+        overwrites them with the saved ones)."""
+        c = self.config
+        if not c.uses_image_history and dataset_stats and c.high_overhead_key in dataset_stats:
+            st = dataset_stats[c.high_overhead_key]
+            n = self.model.points_low.shape[0]
+            low = torch.as_tensor(np.asarray(st["min"]), dtype=torch.float32).reshape(-1, 6 if st["min"].size % 6 == 0 else 3)
+            high = torch.as_tensor(np.asarray(st["max"]), dtype=torch.float32).reshape(low.shape)
+            self.model.points_low.copy_(low.amin(0)[:n])
+            self.model.points_high.copy_(high.amax(0)[:n])
+        if c.use_history and dataset_meta is not None and getattr(dataset_meta, "root", None) is not None:
+            std = pose_difference_std(dataset_meta.root, c.history_key)
+            self.model.history_diff_std.copy_(torch.as_tensor(std))
+
+    def get_optim_params(self):
+        return [p for p in self.parameters() if p.requires_grad]
+
+    def reset(self):
+        """Forget the episode: call at every env reset (lerobot-eval and rollout do)."""
+        self._episode = _EpisodeHistory(self.config.max_history)
+        self._actions: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+
+    # ---- training -----------------------------------------------------------------------------------------
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        c = self.config
+        if PROGRESS_LABEL not in batch:
+            raise KeyError("this batch has no per-sample history: the cyclemanip policy trains on batches from "
+                           "its own preprocessor (make_cyclemanip_pre_post_processors with the dataset's "
+                           "metadata), which lerobot-train builds for --policy.type=cyclemanip")
+        high = self.model.encode_high(batch[c.high_overhead_key])
+        history = batch.get(c.history_key) if c.use_history else None
+        pad = batch.get(pad_key(c.history_key)) if c.use_history else None
+        cond, f_lh = self.model.condition(high, batch[c.recent_key], history, pad, batch.get("task"))
+        diff_loss = self.model.diffusion_loss(cond, batch[ACTION], batch.get("action_is_pad"))
+        loss = c.diffusion_loss_weight * diff_loss
+        info = {"diffusion_loss": float(diff_loss.detach())}
+        if self.model.progress_head is not None:
+            logits = self.model.progress_head(f_lh)
+            label = batch[PROGRESS_LABEL].long().to(logits.device)
+            progress_loss = F.cross_entropy(logits, label)
+            loss = loss + c.progress_loss_weight * progress_loss
+            info["progress_loss"] = float(progress_loss.detach())
+            info["progress_accuracy"] = float((logits.argmax(-1) == label).float().mean())
+        return loss, info
+
+    # ---- inference ----------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """(B, n_action_steps, action_dim) from a batch in the training layout (histories attached)."""
+        c = self.config
+        high = self.model.encode_high(batch[c.high_overhead_key])
+        cond, _ = self.model.condition(high, batch[c.recent_key], batch.get(c.history_key),
+                                       batch.get(pad_key(c.history_key)), batch.get("task"))
+        return self.model.sample(cond, noise)[:, : c.n_action_steps]
+
+    @torch.no_grad()
+    def predict_progress(self, batch: dict[str, Tensor]) -> Tensor | None:
+        """(B, progress_bins) progress probabilities for a training-layout batch; None without the head."""
+        if self.model.progress_head is None:
+            return None
+        c = self.config
+        high = self.model.encode_high(batch[c.high_overhead_key])
+        _, f_lh = self.model.condition(high, batch[c.recent_key], batch.get(c.history_key),
+                                       batch.get(pad_key(c.history_key)), batch.get("task"))
+        return self.model.progress_head(f_lh).softmax(-1)
+
+    def _remember(self, batch: dict[str, Tensor]) -> None:
+        c, ep = self.config, self._episode
+        for key in {c.recent_key, c.high_overhead_key} | ({c.history_key} if c.use_history else set()):
+            if key not in batch:
+                raise KeyError(f"select_action needs {key!r} in the observation (got {sorted(batch)})")
+        ep.high.append(self.model.encode_high(batch[c.high_overhead_key]))
+        ep.recent = (ep.recent + [batch[c.recent_key]])[-c.n_recent:]
+        if c.use_history:
+            ep.history.append(batch[c.history_key])
+        ep.frames += 1
+
+    def _episode_batch(self, tasks) -> dict:
+        """The current decision's inputs in the training layout, from the remembered episode."""
+        c, ep = self.config, self._episode
+        idx = history_indices(ep.frames, c.n_high_frames, c.high_sampling)
+        recent = [ep.recent[0]] * (c.n_recent - len(ep.recent)) + ep.recent
+        out = {"high": torch.stack([ep.high[i] for i in idx], dim=1), c.recent_key: torch.stack(recent, dim=1),
+               "task": tasks}
+        if c.use_history:
+            hist = torch.stack(list(reversed(ep.history)), dim=1)  # most recent first
+            out[c.history_key] = hist
+            out[pad_key(c.history_key)] = torch.zeros(hist.shape[:2], dtype=torch.bool, device=hist.device)
+        return out
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """One (B, action_dim) action; a new chunk is predicted every n_action_steps calls."""
+        c = self.config
+        self._remember(batch)
+        if not self._actions:
+            inputs = self._episode_batch(batch.get("task"))
+            cond, _ = self.model.condition(inputs["high"], inputs[c.recent_key], inputs.get(c.history_key),
+                                           inputs.get(pad_key(c.history_key)), inputs["task"])
+            chunk = self.model.sample(cond, noise)[:, : c.n_action_steps]
+            self._actions.extend(chunk.transpose(0, 1))
+        return self._actions.popleft()

@@ -1,0 +1,142 @@
+"""Pre/post-processors of the `cyclemanip` policy.
+
+Preprocessor: Rename -> AddBatchDim -> CycleManipHistory -> Device -> Normalizer. Postprocessor:
+Unnormalizer -> Device(cpu). The rename and device steps keep their standard names, which `lerobot-eval`
+overrides (notes/lerobot-0.6.1.md §2a).
+
+`CycleManipHistoryStep` is the policy's own data path for training. A training batch from `lerobot-train`
+holds the current frame of every key plus each sample's global `index`; the step replaces
+    history_key        (B, D)        -> (B, L, D)   all frames back to the episode start, most recent first,
+                                                    with `<history_key>_is_pad` (B, L)
+    recent_key         (B, D)        -> (B, R, D)   the last R frames, oldest first
+    high_overhead_key  (B, N, C) or (B, C, H, W)
+                                     -> (B, K, ...) the K frames `history_indices(t, K)` of the sample's episode
+and adds `progress_label` (B,), floor(10 (c + 1) / T). It runs in the training process after the
+DataLoader, so it works with any `--num_workers`, and it is stateless (its config names the dataset), so
+`--resume=true` reloads it from the checkpoint like any other step. At inference there is no `index` in
+the batch and the step passes everything through: the policy keeps the episode's history itself, and
+cycle/progress labels are never read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from lerobot.configs.types import FeatureType, PipelineFeatureType, PolicyFeature
+from lerobot.processor import NormalizerProcessorStep, ProcessorStep, ProcessorStepRegistry, TransitionKey
+from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
+from lerobot.utils.constants import ACTION
+
+from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig
+from lerobot_policy_cyclemanip.history_store import EpisodeHistoryStore, VideoHistory
+
+PROGRESS_LABEL = "progress_label"
+
+
+def pad_key(key: str) -> str:
+    return f"{key}_is_pad"
+
+
+@ProcessorStepRegistry.register(name="cyclemanip_history")
+@dataclass
+class CycleManipHistoryStep(ProcessorStep):
+    """Attach each training sample's cost-aware history (see the module docstring)."""
+
+    dataset_root: str | None = None  # the dataset being trained on; None: pass everything through
+    repo_id: str | None = None
+    history_key: str = "observation.ee_pose"
+    recent_key: str = "observation.state"
+    high_overhead_key: str = "observation.point_cloud"
+    high_is_image: bool = False
+    use_history: bool = True
+    n_high_frames: int = 6
+    high_sampling: str = "binary"
+    max_history: int = 1024
+    n_recent: int = 6
+    num_points: int = 1024
+    point_channels: int = 3
+    progress_bins: int = 10
+
+    def __post_init__(self):
+        self._store: EpisodeHistoryStore | None = None
+        self._video: VideoHistory | None = None
+
+    @classmethod
+    def from_policy_config(cls, config: CycleManipConfig, dataset_root=None, repo_id=None) -> "CycleManipHistoryStep":
+        return cls(dataset_root=None if dataset_root is None else str(dataset_root), repo_id=repo_id,
+                   history_key=config.history_key, recent_key=config.recent_key,
+                   high_overhead_key=config.high_overhead_key, high_is_image=config.uses_image_history,
+                   use_history=config.use_history, n_high_frames=config.n_high_frames,
+                   high_sampling=config.high_sampling, max_history=config.max_history,
+                   n_recent=config.n_recent, num_points=config.num_points,
+                   point_channels=6 if config.use_pc_color else 3, progress_bins=config.progress_bins)
+
+    def store(self) -> EpisodeHistoryStore:
+        if self._store is None:
+            self._store = EpisodeHistoryStore(
+                self.dataset_root, self.history_key, self.recent_key,
+                None if self.high_is_image else self.high_overhead_key, self.num_points, self.point_channels)
+            if self.high_is_image:
+                self._video = VideoHistory(self.dataset_root, self.repo_id or "local/dataset",
+                                           self.high_overhead_key)
+        return self._store
+
+    def __call__(self, transition):
+        comp = transition.get(TransitionKey.COMPLEMENTARY_DATA) or {}
+        if self.dataset_root is None or comp.get("index") is None:
+            return transition  # inference, or a pipeline built without a dataset
+        store = self.store()
+        index = torch.as_tensor(comp["index"]).reshape(-1).cpu().numpy().astype(np.int64)
+        store.check(index)
+        obs = dict(transition[TransitionKey.OBSERVATION])
+        comp = dict(comp)
+        if self.use_history:
+            hist, pad = store.dense_history(index, self.max_history)
+            obs[self.history_key] = torch.from_numpy(hist)
+            comp[pad_key(self.history_key)] = torch.from_numpy(pad)
+        obs[self.recent_key] = torch.from_numpy(store.recent(index, self.n_recent))
+        rows = store.high_rows(index, self.n_high_frames, self.high_sampling)
+        if self.high_is_image:
+            obs[self.high_overhead_key] = self._video.frames(rows, store)
+        else:
+            obs[self.high_overhead_key] = torch.from_numpy(store.points[rows])
+        comp[PROGRESS_LABEL] = torch.from_numpy(store.progress(index, self.progress_bins))
+        new = dict(transition)
+        new[TransitionKey.OBSERVATION] = obs
+        new[TransitionKey.COMPLEMENTARY_DATA] = comp
+        return new
+
+    def get_config(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+    def transform_features(
+        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
+    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
+        return features  # per-frame features are unchanged; only a time axis is added in training
+
+
+def normalized_features(config: CycleManipConfig) -> dict[str, PolicyFeature]:
+    """What LeRobot's normalizer handles: the recent state, an image history, the action. The dense
+    history is scaled inside the model (by its within-episode difference std) and the point cloud by its
+    per-channel range, since per-frame min/max of a (N, 6) cloud is meaningless per point."""
+    keep = {config.recent_key, ACTION}
+    if config.uses_image_history:
+        keep.add(config.high_overhead_key)
+    all_features = {**config.input_features, **config.output_features}
+    return {k: f for k, f in all_features.items() if k in keep or f.type is FeatureType.ACTION}
+
+
+def make_cyclemanip_pre_post_processors(config: CycleManipConfig, dataset_stats=None, dataset_meta=None):
+    steps = make_default_policy_processor_steps(config, dataset_stats)
+    normalize = NormalizerProcessorStep(features=normalized_features(config),
+                                        norm_map=config.normalization_mapping, stats=dataset_stats)
+    root = getattr(dataset_meta, "root", None) or config.dataset_root
+    repo_id = getattr(dataset_meta, "repo_id", None) or config.dataset_repo_id
+    history = CycleManipHistoryStep.from_policy_config(config, dataset_root=root, repo_id=repo_id)
+    return make_policy_processor_pipelines(
+        input_steps=[steps.rename_observations, steps.add_batch_dim, history, steps.to_device, normalize],
+        output_steps=[steps.unnormalize, steps.to_cpu],
+    )
