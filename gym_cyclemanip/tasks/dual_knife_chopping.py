@@ -1,0 +1,193 @@
+"""Dual-knife chopping: each arm picks up the knife on its side, the two knives chop a board in turns,
+N down-strokes in total, then both knives go back on their stands and the arms withdraw.
+
+One cycle = one down-stroke of either knife onto the board. The expert starts with the arm drawn from
+the seed and then alternates: one knife rises while the other comes down, as in the reference.
+
+Counted per knife from contacts only, then summed: the blade touching the board, sampled every physics
+substep while the blade is within reach of the board, through a hysteresis state machine (onset after
+2 substeps in contact, release after 15 without; notes A.3). A stroke counts only while that knife is
+held (a dropped knife landing on the board is not a chop), and a knife re-arms only after its blade has
+risen 1 cm above where it touched (the knife-height cross-check), so a blade resting or trembling on the
+board counts once. The expert lifts each blade 6 cm between its strokes and presses 4 mm "into" the
+board so that contact is certain.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from gym_cyclemanip.expert import Segment
+from gym_cyclemanip.ik import top_down_rotation
+from gym_cyclemanip.piper import WORLD_CONAFFINITY, WORLD_CONTYPE
+from gym_cyclemanip.scene import ARMS, SUBSTEPS, TABLE_Z
+from gym_cyclemanip.tasks.base import CyclicTask
+from gym_cyclemanip.tasks.knife import (
+    GRASP_ABOVE_CENTRE,
+    KnifeShape,
+    StrokeCounter,
+    add_knife,
+    add_stand,
+    box_high_z,
+    knife_axis,
+    place_knife,
+)
+
+BOARD_HALF_Z = 0.01
+CHOP_LIFT = 0.06  # the blade's edge rises this far above the board between strokes
+CHOP_PRESS = 0.004
+HALF_CHOP_STEPS = 7  # 0.35 s down (while the other knife goes up)
+MAX_TILT_UPRIGHT = np.deg2rad(20)
+ON_STAND = 0.025  # at the end each knife must lie within this (xy) of where it started, i.e. on its stand
+
+
+def _other(side: str) -> str:
+    return "right" if side == "left" else "left"
+
+
+class DualKnifeChopping(CyclicTask):
+    name = "dual_knife_chopping"
+    gym_id = "DualKnifeChopping-v0"
+    max_episode_steps = 340  # 1.5 x the expert's 225 steps at N = 8 (measured: 176 at N = 1, +7 per stroke)
+    object_body = "knife_left"
+    extra_held_bodies = ("knife_right",)
+    bimanual = True
+    arms = "both (one knife each; the arm that chops first is drawn from the seed)"
+    templates = (
+        "chop the board with both knives {count} in total, taking turns",
+        "pick up the two knives and chop {count} altogether, alternating hands",
+        "use both knives to chop the board {count}, starting with the {arm} knife",
+        "take a knife in each hand, chop {count} in turns and put the knives back",
+        "alternate the two knives and chop the board {count} in total, then return them to their stands",
+    )
+    counting_signal = ("blade/board contact onsets of each held knife (hysteresis, every 2 ms substep, "
+                       "re-armed after a 1 cm rise), summed over both knives")
+    end_condition_text = ("both knives were held, are released and stand upright (< 20 deg) on their stands "
+                          "at rest, both arms are still and both grippers are above the knives")
+
+    def sample_layout(self, rng: np.random.Generator) -> None:
+        self.shapes = {side: KnifeShape.sample(rng) for side in ARMS}
+        self.board_half = np.array([rng.uniform(0.17, 0.19), rng.uniform(0.065, 0.08), BOARD_HALF_Z])
+        self.board_xy = np.array([rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.01)])
+        self.knife_xy, self.knife_yaw, self.chop_xy = {}, {}, {}
+        for side in ARMS:
+            sign = 1.0 if side == "left" else -1.0  # toward the centre
+            # Each knife lies in front of its arm, blade pointing to the centre line, its tip turned
+            # (if at all) away from the board, which starts >= 5 cm behind the knives.
+            self.knife_xy[side] = np.array([-sign * 0.30 + rng.uniform(-0.02, 0.02), rng.uniform(-0.18, -0.15)])
+            self.knife_yaw[side] = (0.0 if side == "left" else np.pi) - sign * float(rng.uniform(0.0, 0.15))
+            # The grasp point (tcp) when chopping; the blade then lies over the board's own half.
+            self.chop_xy[side] = np.array([self.board_xy[0] - sign * rng.uniform(0.21, 0.23),
+                                           self.board_xy[1] + rng.uniform(-0.02, 0.02)])
+
+    def add_objects(self, spec: mujoco.MjSpec) -> None:
+        board = spec.worldbody.add_body(name="board", pos=[0, 0, 1])
+        board.add_freejoint(name="board_free")
+        board.add_geom(name="board_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(self.board_half), mass=1.0,
+                       rgba=[0.72, 0.55, 0.35, 1], friction=[1.0, 0.005, 0.0001], condim=4,
+                       contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+        for side in ARMS:
+            shape = self.shapes[side]
+            add_knife(spec, f"knife_{side}", shape)
+            add_stand(spec, f"stand_{side}", self.knife_xy[side], self.knife_yaw[side], shape)
+
+    def place_objects(self) -> None:
+        m, d = self.wc.model, self.wc.data
+        adr = m.jnt_qposadr[m.joint("board_free").id]
+        d.qpos[adr:adr + 3] = [*self.board_xy, TABLE_Z + BOARD_HALF_Z]
+        d.qpos[adr + 3:adr + 7] = [1, 0, 0, 0]
+        for side in ARMS:
+            place_knife(m, d, f"knife_{side}", self.knife_xy[side], self.knife_yaw[side], self.shapes[side])
+        self.board_geom = m.geom("board_geom").id
+        self.knife_ids = {side: m.body(f"knife_{side}").id for side in ARMS}
+
+        def board_top() -> float:
+            return box_high_z(self.wc.data, self.board_geom, self.board_half)
+
+        self.counters = {side: StrokeCounter(self.wc, m.geom(f"knife_{side}_blade").id, self.shapes[side].blade_half,
+                                             self.board_geom, board_top) for side in ARMS}
+        self._substep = 0
+        self._skip = False
+
+    # ---- detector ----------------------------------------------------------------------------
+    def _knife_held(self, side: str) -> bool:
+        # The key object's monitor samples the left knife, the extra monitor the right one (per control step).
+        return self.held if side == "left" else self.extra_monitors[0].held
+
+    def substep_hook(self):
+        if not any(c.near() for c in self.counters.values()):
+            self._skip = True  # neither blade can reach the board in the coming 50 ms
+            return None
+        self._skip = False
+        return self._on_substep
+
+    def _on_substep(self, _i: int) -> None:
+        self._substep += 1
+        for side, counter in self.counters.items():
+            counter.substep(self._substep, allowed=self._knife_held(side))
+
+    def detector_control_step(self, step: int) -> None:
+        for counter in self.counters.values():
+            if self._skip:
+                counter.idle(SUBSTEPS)
+            counter.end_control_step()
+        if self._skip:
+            self._substep += SUBSTEPS
+
+    @property
+    def cycle_steps(self) -> list[int]:
+        onsets = sorted(s for c in self.counters.values() for s in c.onsets)
+        return [(s - 1) // SUBSTEPS + 1 for s in onsets]
+
+    def extra_details(self) -> dict:
+        return {f"strokes_{side}": len(c.onsets) for side, c in self.counters.items()}
+
+    def object_is_placed(self) -> tuple[bool, str]:
+        d = self.wc.data
+        for side, body in self.knife_ids.items():
+            if d.xmat[body].reshape(3, 3)[2, 2] < np.cos(MAX_TILT_UPRIGHT):
+                return False, f"the {side} knife does not stand upright"
+            if np.linalg.norm(d.xpos[body][:2] - self.knife_xy[side]) > ON_STAND:
+                return False, f"the {side} knife is not back on its stand"
+        return True, ""
+
+    # ---- expert ------------------------------------------------------------------------------
+    def solve_waypoints(self) -> dict[str, dict[str, np.ndarray]]:
+        board_top = TABLE_Z + 2 * BOARD_HALF_Z
+        wps = {}
+        for side in ARMS:
+            shape, yaw = self.shapes[side], self.knife_yaw[side]
+            grasp = np.array([*(self.knife_xy[side] + shape.grasp_offset * knife_axis(yaw)),
+                              shape.rest_centre_z + GRASP_ABOVE_CENTRE])
+            chop_yaw = 0.0 if side == "left" else np.pi  # knife along x over the board, tip inward
+            down = np.array([*self.chop_xy[side], board_top - CHOP_PRESS + shape.tcp_above_edge])
+            points = (("pre", grasp + [0, 0, 0.10], 0.0), ("grasp", grasp, 0.0), ("lift", grasp + [0, 0, 0.10], 0.0),
+                      ("up", down + [0, 0, CHOP_LIFT + CHOP_PRESS], chop_yaw - yaw),
+                      ("down", down, chop_yaw - yaw), ("place", grasp + [0, 0, 0.004], 0.0))
+            # Fingers close across the handle; both gripper yaws are tried, the first reachable wins.
+            # Over the board the gripper turns by the knife's yaw change so that the knife lies along x.
+            wps[side] = self.solve_first_reachable(
+                [[(k, p, top_down_rotation(grip + turn)) for k, p, turn in points]
+                 for grip in (yaw + np.pi / 2, yaw - np.pi / 2)], side=side)
+        return wps
+
+    def expert_segments(self, wps: dict[str, dict[str, np.ndarray]], target_cycles: int) -> list[Segment]:
+        closed = 0.0
+
+        def both(left_key, right_key):
+            return self.both_target(wps, left_key, closed, right_key, closed)
+
+        segs = self.pick_segments_both(wps) + [Segment(both("lift", "lift"), 12, "lift"),
+                                               Segment(both("up", "up"), 20, "carry")]
+        order = [self.side if k % 2 == 0 else _other(self.side) for k in range(target_cycles)]
+        pose = {"left": "up", "right": "up"}
+        for k, side in enumerate(order):
+            pose[side] = "down"
+            if k > 0:
+                pose[order[k - 1]] = "up"  # the other knife rises while this one comes down
+            segs.append(Segment(both(pose["left"], pose["right"]), HALF_CHOP_STEPS, f"chop {k + 1}",
+                                ends_cycle=True))
+        segs.append(Segment(both("up", "up"), HALF_CHOP_STEPS, "raise"))
+        segs.append(Segment(both("lift", "lift"), 20, "carry back"))
+        return segs + self.put_back_segments_both(wps, "place", 12)
