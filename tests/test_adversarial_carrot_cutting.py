@@ -1,0 +1,162 @@
+"""Carrot cutting's evaluator on deliberately wrong or tricky behaviour, in the real simulator.
+
+Each case edits the expert's own joint-space plan (same waypoints, same physics), so the right count is
+known by construction.
+"""
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import make, play
+
+from gym_cyclemanip.expert import Segment
+from gym_cyclemanip.piper import GRIPPER_MAX
+from gym_cyclemanip.workcell import home_joint_vector
+
+TASK = "carrot_cutting"
+SEEDS = (0, 1, 2)  # seeds 0, 1 cut with the right arm, seed 2 with the left
+N = 3
+CLOSED = 0.0
+
+
+def setup(seed):
+    env = make(TASK)
+    env.unwrapped.reset(seed=seed, options={"target_cycles": N})
+    t = env.unwrapped.cyclic_task
+    return env, t, t.solve_waypoints()
+
+
+def pose(t, wps, knife, holder_grip=CLOSED, knife_grip=CLOSED):
+    """14-D target: the knife arm at waypoint name or joint vector `knife`, the holder on the carrot."""
+    q = wps[t.side][knife] if isinstance(knife, str) else knife
+    poses = {t.side: (q, knife_grip), t.holder: (wps[t.holder]["grasp"], holder_grip)}
+    return t.arms_target(poses["left"], poses["right"])
+
+
+def before_cuts(t, wps):
+    segs = t.expert_segments(wps, N)
+    return segs[:next(i for i, s in enumerate(segs) if s.label.startswith("cut"))]
+
+
+def after_cuts(t, wps, holder_grip=CLOSED):
+    segs = t.expert_segments(wps, N)
+    tail = segs[next(i for i, s in enumerate(segs) if s.label == "carry back"):]
+    if holder_grip != CLOSED:  # the holder already let go: keep it open
+        tail = [Segment(pose(t, wps, "lift", holder_grip), tail[0].steps, tail[0].label)] + tail[1:]
+    return tail
+
+
+def toward_carrot(wps, t, k, fraction):
+    w = wps[t.side]
+    return w[f"up{k}"] + fraction * (w[f"down{k}"] - w[f"up{k}"])
+
+
+def cuts(t, wps, n, fraction=1.0, holder_grip=CLOSED):
+    segs = []
+    for k in range(n):
+        segs += [Segment(pose(t, wps, f"up{k}", holder_grip), 4, f"move {k}"),
+                 Segment(pose(t, wps, toward_carrot(wps, t, k, fraction), holder_grip), 7, f"cut {k}"),
+                 Segment(pose(t, wps, f"up{k}", holder_grip), 7, f"cut {k}")]
+    return segs
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_one_extra_cut_is_counted_and_fails(seed):
+    env, t, wps = setup(seed)
+    report = play(env, t.expert_segments(wps, N + 1))
+    assert report.counted_cycles == N + 1
+    assert report.end_condition_met and not report.success
+    assert report.failure == f"counted {N + 1} cycles, commanded {N}"
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_stopping_mid_cut(seed):
+    """Two cuts, then the third stops halfway down and both arms freeze there."""
+    env, t, wps = setup(seed)
+    segs = before_cuts(t, wps) + cuts(t, wps, 2)
+    segs.append(Segment(pose(t, wps, toward_carrot(wps, t, 2, 0.5)), 6, "halfway"))
+    report = play(env, segs, extra_hold=60)
+    assert report.counted_cycles == 2
+    assert not report.end_condition_met and not report.success
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_cuts_that_stop_short_of_the_carrot_count_zero(seed):
+    """N strokes ending ~2 cm above the carrot (60% of the way down) touch nothing."""
+    env, t, wps = setup(seed)
+    report = play(env, before_cuts(t, wps) + cuts(t, wps, N, fraction=0.6) + after_cuts(t, wps))
+    assert report.counted_cycles == 0
+    assert report.end_condition_met and not report.success
+    assert report.failure == f"counted 0 cycles, commanded {N}"
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_sawing_and_trembling_on_the_carrot_count_once(seed):
+    """One cut, then the blade stays on the carrot, saws along itself (+-1 cm) and trembles for 4 s."""
+    env, t, wps = setup(seed)
+    rng = np.random.default_rng(seed)
+    down = wps[t.side]["down0"]
+    saw_a, saw_b = (t.wc.ik(t.side, *_tcp_pose_shifted(t, down, d), down) for d in (0.01, -0.01))
+    assert saw_a.ok and saw_b.ok
+    saw_a, saw_b = saw_a.q, saw_b.q
+    segs = before_cuts(t, wps) + [Segment(pose(t, wps, "down0"), 7, "cut")]
+    for _ in range(3):
+        segs += [Segment(pose(t, wps, saw_a), 6, "saw"), Segment(pose(t, wps, saw_b), 6, "saw")]
+    segs += [Segment(pose(t, wps, down + rng.normal(0, 0.003, 6)), 1, "tremor") for _ in range(40)]
+    segs += [Segment(pose(t, wps, "up0"), 7, "up")] + after_cuts(t, wps)
+    report = play(env, segs)
+    assert report.counted_cycles == 1
+    assert report.end_condition_met and not report.success
+
+
+def _tcp_pose_shifted(t, q, along_blade):
+    """The tcp pose of knife-arm joints `q`, moved `along_blade` metres along the knife (horizontal)."""
+    fk = mujoco.MjData(t.wc.model)
+    arm = t.wc.arms[t.side]
+    fk.qpos[arm.qpos] = q
+    mujoco.mj_kinematics(t.wc.model, fk)
+    rot = fk.site_xmat[arm.tcp_site].reshape(3, 3).copy()
+    knife_dir = np.array([-np.sin(t.carrot_yaw), np.cos(t.carrot_yaw), 0.0])
+    return fk.site_xpos[arm.tcp_site] + along_blade * knife_dir, rot
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_tremor_above_the_carrot_counts_zero(seed):
+    env, t, wps = setup(seed)
+    rng = np.random.default_rng(seed)
+    hover = toward_carrot(wps, t, 0, 0.6)
+    segs = before_cuts(t, wps) + [Segment(pose(t, wps, hover), 10, "settle")]
+    segs += [Segment(pose(t, wps, hover + rng.normal(0, 0.003, 6)), 1, "tremor") for _ in range(80)]
+    report = play(env, segs + after_cuts(t, wps))
+    assert report.counted_cycles == 0
+    assert report.end_condition_met and not report.success
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_cuts_on_a_carrot_nobody_holds_do_not_count(seed):
+    """The holder lets go before the knife comes down: N full strokes onto a loose carrot count 0."""
+    env, t, wps = setup(seed)
+    segs = before_cuts(t, wps) + [Segment(pose(t, wps, "up0", GRIPPER_MAX), 8, "let go")]
+    segs += cuts(t, wps, N, holder_grip=GRIPPER_MAX) + after_cuts(t, wps, holder_grip=GRIPPER_MAX)
+    report = play(env, segs)
+    assert t.counter.contact_substeps > 0  # the blade did come down on the carrot
+    assert report.counted_cycles == 0 and not report.success
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_dropping_the_knife_on_the_carrot_fails_as_dropped(seed):
+    """One cut, then the knife is let go above the carrot and falls on it: dropped, and no cut."""
+    env, t, wps = setup(seed)
+    segs = before_cuts(t, wps) + cuts(t, wps, 1)
+    segs += [Segment(pose(t, wps, "up0", CLOSED, GRIPPER_MAX), 6, "drop"),
+             Segment(pose(t, wps, "lift", CLOSED, GRIPPER_MAX), 20, "watch")]
+    report = play(env, segs, extra_hold=40)
+    assert report.details["dropped"]
+    assert not report.success and report.failure == "object dropped while held"
+    assert report.counted_cycles == 1
+
+
+def test_standing_still_counts_nothing():
+    env, t, wps = setup(0)
+    report = play(env, [Segment(home_joint_vector(), 200, "still")])
+    assert report.counted_cycles == 0 and not report.end_condition_met and not report.success
