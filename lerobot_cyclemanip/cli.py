@@ -7,6 +7,9 @@
     cyclemanip generate --task all ...       one dataset per task, in ROOT/<task>
     cyclemanip demo [--out DIR]              a small dataset of each task, then its statistics
     cyclemanip tasks                         the registered tasks
+    cyclemanip annotate --dataset DIR [--task T] [--source auto|marks|detector] [--output DIR]
+                                             per-frame cycle labels for a recorded dataset
+    cyclemanip mark-cycle [--port P]         press the cycle key of a running lerobot-record
 """
 
 from __future__ import annotations
@@ -108,6 +111,26 @@ def _list_tasks(_args) -> int:
     return 0
 
 
+def _annotate(args) -> int:
+    from lerobot_cyclemanip.annotate import AnnotationError, annotate, format_decisions
+
+    try:
+        decisions = annotate(Path(args.dataset), task=args.task, source=args.source,
+                             output=Path(args.output) if args.output else None)
+    except (AnnotationError, FileNotFoundError) as err:
+        raise SystemExit(f"error: {err}") from None
+    print(format_decisions(decisions))
+    print(f"cycle labels written to {args.output or args.dataset}")
+    return 0
+
+
+def _mark_cycle(args) -> int:
+    from lerobot_cyclemanip.teleoperators.cycle_key import send_mark
+
+    send_mark(args.port)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cyclemanip", description="CycleManip for LeRobot")
     sub = p.add_subparsers(dest="command", required=True)
@@ -149,6 +172,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     t = sub.add_parser("tasks", help="list the tasks")
     t.set_defaults(func=_list_tasks)
+
+    a = sub.add_parser("annotate", help="add or repair per-frame cycle labels of a recorded dataset")
+    a.add_argument("--dataset", "--root", dest="dataset", required=True, help="the dataset folder")
+    a.add_argument("--task", help="count cycles on the end-effector trajectory as this task's detector does")
+    a.add_argument("--source", default="auto", choices=("auto", "marks", "detector"),
+                   help="auto: cycle-key marks, repaired from the trajectory where they disagree with it")
+    a.add_argument("--output", help="write the annotated dataset here instead of replacing it")
+    a.set_defaults(func=_annotate)
+
+    k = sub.add_parser("mark-cycle", help="press the cycle key of a lerobot-record running on this machine")
+    k.add_argument("--port", type=int, default=50555)
+    k.set_defaults(func=_mark_cycle)
     return p
 
 

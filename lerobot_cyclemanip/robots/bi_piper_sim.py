@@ -1,0 +1,202 @@
+"""`bi_piper_sim`: the bimanual Piper follower with a gym_cyclemanip MuJoCo scene as its hardware.
+
+Same features as `bi_piper_follower` (`left_joint_1.pos` .. `right_gripper.pos`, radians and jaw travel in
+metres, plus the `head` camera as (H, W, 3)), so everything LeRobot does with the real arms
+(lerobot-record, -teleoperate, -replay, -rollout) runs headless on it. The scene is the world: it
+keeps its objects, physics and cycle evaluator between commands; who resets it between episodes is the
+operator's business (`gello_sim` does it when lerobot-record announces a new episode, as a person would).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+from lerobot.robots.robot import Robot
+from lerobot.utils.errors import DeviceNotConnectedError
+
+from lerobot_cyclemanip.robots.config_bi_piper_sim import BiPiperSimConfig
+from lerobot_cyclemanip.robots.piper_common import (
+    CYCLE_MARKS,
+    SIDES,
+    clamp_relative,
+    joint_features,
+    motor_names,
+)
+
+logger = logging.getLogger(__name__)
+
+# Connected simulated scenes by robot id, so that a simulated operator in the same process can watch and
+# reset the world it teleoperates in (lerobot-record builds the robot and the teleoperator separately).
+SCENES: dict[str, BiPiperSim] = {}
+MAX_ATTEMPTS = 10
+
+
+class SimHeadCamera:
+    """The scene's head camera, standing where LeRobot expects `robot.cameras[name]`."""
+
+    def __init__(self, robot: BiPiperSim, size: int):
+        self.robot, self.width, self.height, self.fps = robot, size, size, 20
+
+    def read(self) -> np.ndarray:
+        return self.robot.last_obs["pixels"]["head"]
+
+
+class BiPiperSim(Robot):
+    config_class = BiPiperSimConfig
+    name = "bi_piper_sim"
+
+    def __init__(self, config: BiPiperSimConfig):
+        super().__init__(config)
+        self.config = config
+        self.names = motor_names("left_") + motor_names("right_")
+        self.env = None  # the unwrapped CycleManipEnv while connected
+        self.last_obs: dict | None = None
+        self.episode = -1  # index of the scene's current episode in this session
+        self.steps_in_episode = 0
+        self.cycle_reports: list[dict] = []  # the evaluator's report of every finished scene episode
+        self._commands = 0
+        self.cameras = {"head": SimHeadCamera(self, config.image_size)} if config.image_size else {}
+
+    # ---- features ----------------------------------------------------------------------------
+    @property
+    def observation_features(self) -> dict:
+        feats = {**joint_features("left_"), **joint_features("right_")}
+        if self.config.image_size:
+            feats["head"] = (self.config.image_size, self.config.image_size, 3)
+        return feats
+
+    @property
+    def action_features(self) -> dict:
+        feats = {**joint_features("left_"), **joint_features("right_")}
+        if self.config.cycle_marks:
+            feats[CYCLE_MARKS] = float
+        return feats
+
+    # ---- life cycle --------------------------------------------------------------------------
+    @property
+    def is_connected(self) -> bool:
+        return self.env is not None
+
+    def connect(self, calibrate: bool = True) -> None:
+        if self.is_connected:
+            raise RuntimeError(f"{self} is already connected")
+        import gymnasium as gym
+
+        from gym_cyclemanip import gym_id
+
+        try:
+            env_id = gym_id(self.config.task)
+        except ValueError as err:
+            raise ValueError(f"--robot.task: {err}") from None
+        obs_type = "pixels" if self.config.image_size else "state"
+        size = self.config.image_size or 64
+        self.env = gym.make(env_id, obs_type=obs_type, image_size=size).unwrapped
+        self._commands = 0
+        self.episode = -1
+        self.reset_scene(plan_expert=False)
+        SCENES[self.id or self.name] = self
+        logger.info(f"{self} connected: {self.config.task}, N={self.config.target_cycles}")
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True
+
+    def calibrate(self) -> None:
+        """Nothing to calibrate: simulated encoders are exact."""
+
+    def configure(self) -> None:
+        """Nothing to configure."""
+
+    def disconnect(self) -> None:
+        if not self.is_connected:
+            raise DeviceNotConnectedError(f"{self} is not connected")
+        self._finish_episode()
+        self.env.close()
+        self.env = None
+        SCENES.pop(self.id or self.name, None)
+        logger.info(f"{self} disconnected")
+
+    # ---- the world ---------------------------------------------------------------------------
+    def reset_scene(self, plan_expert: bool = True):
+        """Start the next episode of the world: a new layout from (seed, episode), arms at home. With
+        `plan_expert`, return the task's scripted demonstration for it (trying the next layout when a
+        layout is out of the expert's reach, as generation does)."""
+        from gym_cyclemanip.expert import ExpertPlanningError
+        from lerobot_cyclemanip.recording import episode_seed
+
+        self._finish_episode()
+        self.episode += 1
+        why = ""
+        for attempt in range(MAX_ATTEMPTS):
+            seed = episode_seed(self.config.seed, self.episode, attempt)
+            self.last_obs, _ = self.env.reset(seed=seed, options={"target_cycles": self.config.target_cycles})
+            self.steps_in_episode = 0
+            if not plan_expert:
+                return None
+            try:
+                return self.env.expert()
+            except ExpertPlanningError as err:
+                why = str(err)
+        raise RuntimeError(f"{self}: the expert could not plan {MAX_ATTEMPTS} layouts in a row ({why})")
+
+    def _finish_episode(self) -> None:
+        if self.env is not None and self.steps_in_episode:
+            self.cycle_reports.append(self.env.cycle_report().to_dict())
+            self.steps_in_episode = 0
+
+    @property
+    def instruction(self) -> str:
+        return self.env.task_description
+
+    # ---- I/O ---------------------------------------------------------------------------------
+    def _check(self) -> None:
+        if not self.is_connected:
+            raise DeviceNotConnectedError(f"{self} is not connected; call connect() first")
+        if self.config.fail_after_steps is not None and self._commands >= self.config.fail_after_steps:
+            raise DeviceNotConnectedError(f"{self}: simulated hardware lost after {self._commands} commands "
+                                          f"(fail_after_steps={self.config.fail_after_steps})")
+
+    def joint_vector(self) -> np.ndarray:
+        return np.asarray(self.last_obs["agent_pos"], dtype=float)
+
+    def get_observation(self) -> dict:
+        self._check()
+        q = self.joint_vector()
+        obs = {name: float(v) for name, v in zip(self.names, q)}
+        if self.config.image_size:
+            obs["head"] = self.last_obs["pixels"]["head"]
+        return obs
+
+    def send_action(self, action: dict) -> dict:
+        self._check()
+        missing = [n for n in self.names if n not in action]
+        if missing:
+            raise KeyError(f"{self}: action is missing {missing}")
+        goal = np.array([float(action[n]) for n in self.names])
+        if not np.all(np.isfinite(goal)):
+            raise ValueError(f"{self}: action contains NaN or inf: {dict(zip(self.names, goal))}")
+        goal = np.clip(goal, self.env.action_space.low, self.env.action_space.high)
+        goal = clamp_relative(goal, self.joint_vector(), self.config.max_relative_target, self.names)
+        self.last_obs, *_ = self.env.step(goal)
+        self.steps_in_episode += 1
+        self._commands += 1
+        sent = {n: float(v) for n, v in zip(self.names, goal)}
+        if CYCLE_MARKS in action:
+            sent[CYCLE_MARKS] = float(action[CYCLE_MARKS])
+        return sent
+
+
+def find_scene(robot_id: str | None) -> BiPiperSim:
+    """The connected `bi_piper_sim` with this id (or the only one connected)."""
+    if robot_id is not None:
+        if robot_id not in SCENES:
+            raise LookupError(f"no connected bi_piper_sim with id {robot_id!r} (connected: {sorted(SCENES)})")
+        return SCENES[robot_id]
+    if len(SCENES) != 1:
+        raise LookupError(f"{len(SCENES)} bi_piper_sim robots are connected ({sorted(SCENES)}); "
+                          "name one with --teleop.scene=<robot id>")
+    return next(iter(SCENES.values()))
+
+
+__all__ = ["BiPiperSim", "SIDES", "find_scene"]
