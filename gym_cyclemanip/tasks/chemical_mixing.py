@@ -1,0 +1,273 @@
+"""Chemical mixing: one arm holds a flask by its clamp, the other takes a dropper out of its stand, adds
+DROPS drops to the flask and puts the dropper back; then the flask arm lifts the flask, shakes it N times,
+sets it back down, and both arms withdraw.
+
+The flask is held by a clamp tab on its neck (fingers across the tab, palm outside the flask), which
+leaves its mouth open from above for the dropper.
+
+One cycle is one shake: the flask tips sideways (a 20-degree roll about the clamp's axis) while
+rising, then swings back upright while coming down, as in bottle shaking. It is counted the same way,
+from the held flask's pose only: the horizontal part of its axis, projected on its principal
+direction, gives a signed tilt whose peaks with prominence >= SHAKE_PROMINENCE (about 7 degrees of
+swing) are the shakes (`bottle_shaking.shake_peaks`); the drops never tilt it.
+
+A drop is a dip of the held dropper's tip to within DROP_LOW above the flask's mouth, over the mouth
+(within its radius), re-armed only once the tip has risen above DROP_REARM; the counter is a hysteresis
+on the tip's height, sampled each control step (a dip lasts several). The end condition includes the
+recipe: exactly DROPS drops, besides both objects released and at rest (the flask upright on the table,
+the dropper back in its stand) and both grippers withdrawn.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from gym_cyclemanip.expert import Segment
+from gym_cyclemanip.ik import top_down_rotation
+from gym_cyclemanip.piper import GRIPPER_MAX, WORLD_CONAFFINITY, WORLD_CONTYPE
+from gym_cyclemanip.scene import TABLE_Z
+from gym_cyclemanip.tasks.base import CyclicTask
+from gym_cyclemanip.tasks.bottle_shaking import shake_peaks
+from gym_cyclemanip.workcell import home_joint_vector
+
+DROPS = 3  # the recipe: every episode adds exactly three drops
+NECK_RADIUS = 0.012
+NECK_LEN = 0.05
+TAB_LEN = 0.075  # the clamp tab, from the neck's surface outward
+TAB_HALF_W = 0.01
+TAB_HALF_T = 0.006
+TAB_GRASP_OUT = 0.055  # the flask arm's tcp is this far from the flask's axis, on the tab
+TAB_GRASP_ABOVE = 0.006
+TUBE_RADIUS = 0.004
+TUBE_LEN = 0.08
+BULB_RADIUS = 0.009
+BULB_LEN = 0.035
+BULB_GRASP_BELOW = 0.012  # the dropper is held this far below the bulb's top
+STAND_CLEAR = 0.004  # gap between the dropper's tube and its stand's ring
+STAND_HEIGHT = 0.03
+DROP_HOVER = 0.025  # the expert's dropper tip waits this far above the mouth...
+DROP_DIP = 0.004  # ...and dips to this far above it for each drop
+DROP_LOW = 0.012  # a drop: the tip comes within this height above the mouth, over it
+DROP_REARM = 0.02  # the next drop needs the tip back above this height first
+SHAKE_LIFT = 0.08  # the flask is lifted this far before shaking
+SHAKE_TILT = np.deg2rad(20)
+SHAKE_RISE = 0.04
+HALF_SHAKE_STEPS = 8
+MAX_TILT_UPRIGHT = np.deg2rad(15)
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+
+
+def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix about a unit axis (Rodrigues)."""
+    x, y, z = axis / np.linalg.norm(axis)
+    k = np.array([[0, -z, y], [z, 0, -x], [-y, x, 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
+class ChemicalMixing(CyclicTask):
+    name = "chemical_mixing"
+    gym_id = "ChemicalMixing-v0"
+    max_episode_steps = 540  # 1.5 x the expert's 362 steps at N = 8 (234 + 16 per shake; 250 at N = 1)
+    object_body = "flask"
+    extra_held_bodies = ("dropper",)
+    bimanual = True
+    arms = "both (one holds the flask and shakes it, the other adds the drops; which is which from the seed)"
+    templates = (
+        "add three drops to the flask with the dropper, then shake the flask {count}",
+        "use the dropper to put three drops in the flask and shake it {count}",
+        "hold the flask, add three drops, then shake the flask {count} and set it down",
+        "with the {arm} arm hold the flask while the other adds three drops; then shake it {count}",
+        "make three precise drops into the flask, then shake the flask {count}",
+    )
+    counting_signal = ("peaks of the held flask's signed tilt (its axis' horizontal part, projected on its "
+                       "principal direction); drops counted from the dropper tip's dips over the mouth")
+    end_condition_text = (f"exactly {DROPS} drops were added; the flask was lifted, is released and stands "
+                          "upright (< 15 deg) at rest on the table; the dropper is released, back in its "
+                          "stand and at rest; both arms are still and both grippers are above the objects")
+
+    def sample_layout(self, rng: np.random.Generator) -> None:
+        # self.side (from the base class) holds and shakes the flask; the other arm handles the dropper.
+        self.dropper_side = "right" if self.side == "left" else "left"
+        to_flask_arm = 1.0 if self.side == "right" else -1.0  # +x toward the flask arm's base
+        self.body_radius = float(rng.uniform(0.028, 0.033))
+        self.body_height = float(rng.uniform(0.05, 0.065))
+        self.flask_mass = float(rng.uniform(0.08, 0.13))
+        # Near the centre line: the dropper arm must reach over the mouth from the other side.
+        self.flask_xy = np.array([to_flask_arm * rng.uniform(0.0, 0.05), rng.uniform(-0.1, -0.04)])
+        # The clamp tab points toward the flask arm's side, within +-25 degrees.
+        self.tab_angle = float((0.0 if to_flask_arm > 0 else np.pi) + rng.uniform(-0.45, 0.45))
+        self.stand_xy = np.array([-to_flask_arm * rng.uniform(0.12, 0.2), rng.uniform(-0.14, -0.06)])
+
+    @property
+    def mouth_z_rest(self) -> float:
+        return TABLE_Z + self.body_height + NECK_LEN
+
+    @property
+    def dropper_height(self) -> float:
+        return TUBE_LEN + BULB_LEN
+
+    def add_objects(self, spec: mujoco.MjSpec) -> None:
+        flask = spec.worldbody.add_body(name="flask", pos=[0, 0, 1])
+        flask.add_freejoint(name="flask_free")
+        # Body origin at the bottom centre; body, neck and the clamp tab are one rigid body.
+        glass = dict(friction=[1.0, 0.005, 0.0001], condim=4, contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+        flask.add_geom(name="flask_body", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[0, 0, self.body_height / 2],
+                       size=[self.body_radius, self.body_height / 2, 0], mass=self.flask_mass * 0.75,
+                       rgba=[0.7, 0.85, 0.95, 1], **glass)
+        flask.add_geom(name="flask_neck", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                       pos=[0, 0, self.body_height + NECK_LEN / 2], size=[NECK_RADIUS, NECK_LEN / 2, 0],
+                       mass=self.flask_mass * 0.15, rgba=[0.7, 0.85, 0.95, 1], **glass)
+        flask.add_geom(name="flask_liquid", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                       pos=[0, 0, self.body_height * 0.35], size=[self.body_radius * 1.01, self.body_height * 0.3, 0],
+                       rgba=[0.3, 0.7, 0.4, 1], contype=0, conaffinity=0, mass=0.001)  # visual only
+        a = self.tab_angle
+        r_tab = NECK_RADIUS + TAB_LEN / 2 - 0.001
+        tab_z = self.body_height + NECK_LEN / 2
+        flask.add_geom(name="flask_clamp", type=mujoco.mjtGeom.mjGEOM_BOX,
+                       pos=[r_tab * np.cos(a), r_tab * np.sin(a), tab_z], quat=_yaw_quat(a),
+                       size=[TAB_LEN / 2, TAB_HALF_W, TAB_HALF_T], mass=self.flask_mass * 0.1,
+                       rgba=[0.25, 0.25, 0.3, 1], friction=[1.5, 0.02, 0.001], condim=4,
+                       contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+
+        # The dropper's stand: a fixed ring on the table (boxes around the tube, no joint).
+        stand = spec.worldbody.add_body(name="dropper_stand", pos=[*self.stand_xy, TABLE_Z])
+        ring_r = TUBE_RADIUS + STAND_CLEAR + 0.002
+        for k in range(8):
+            ang = 2 * np.pi * k / 8
+            stand.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX,
+                           pos=[ring_r * np.cos(ang), ring_r * np.sin(ang), STAND_HEIGHT / 2],
+                           quat=_yaw_quat(ang), size=[0.002, ring_r * np.tan(np.pi / 8) + 0.001, STAND_HEIGHT / 2],
+                           rgba=[0.35, 0.3, 0.25, 1], contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+        dropper = spec.worldbody.add_body(name="dropper", pos=[0, 0, 1])
+        dropper.add_freejoint(name="dropper_free")
+        # Body origin at the tube's tip.
+        dropper.add_geom(name="dropper_tube", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[0, 0, TUBE_LEN / 2],
+                         size=[TUBE_RADIUS, TUBE_LEN / 2, 0], mass=0.006, rgba=[0.85, 0.9, 0.95, 1],
+                         friction=[1.0, 0.005, 0.0001], condim=4, contype=WORLD_CONTYPE,
+                         conaffinity=WORLD_CONAFFINITY)
+        dropper.add_geom(name="dropper_bulb", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                         pos=[0, 0, TUBE_LEN + BULB_LEN / 2], size=[BULB_RADIUS, BULB_LEN / 2, 0], mass=0.008,
+                         rgba=[0.8, 0.2, 0.2, 1], friction=[1.5, 0.02, 0.001], condim=4,
+                         contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+
+    def place_objects(self) -> None:
+        m, d = self.wc.model, self.wc.data
+        for joint, xy in (("flask_free", self.flask_xy), ("dropper_free", self.stand_xy)):
+            adr = m.jnt_qposadr[m.joint(joint).id]
+            d.qpos[adr:adr + 3] = [*xy, TABLE_Z]
+            d.qpos[adr + 3:adr + 7] = [1, 0, 0, 0]
+        self.dropper_id = m.body("dropper").id
+        self._axis_xy: list[np.ndarray] = []
+        self._sample_steps: list[int] = []
+        self._peaks: list[int] = []
+        self.drop_steps: list[int] = []
+        self._drop_armed = True
+
+    # ---- detector ----------------------------------------------------------------------------
+    def tip_above_mouth(self) -> tuple[float, float]:
+        """Dropper tip's height above the flask's mouth, and its horizontal distance from the mouth."""
+        d = self.wc.data
+        rot = d.xmat[self.object_id].reshape(3, 3)
+        mouth = d.xpos[self.object_id] + rot[:, 2] * (self.body_height + NECK_LEN)
+        tip = d.xpos[self.dropper_id]
+        return float(tip[2] - mouth[2]), float(np.linalg.norm(tip[:2] - mouth[:2]))
+
+    def detector_control_step(self, step: int) -> None:
+        dropper = self.extra_monitors[0]
+        height, off = self.tip_above_mouth()
+        if height > DROP_REARM or off > NECK_RADIUS:
+            self._drop_armed = True
+        elif self._drop_armed and dropper.held and height < DROP_LOW:
+            self.drop_steps.append(step)
+            self._drop_armed = False
+        # Shakes: only while the flask is held (as for the bottle: what follows a release is not shaking).
+        if self.held:
+            axis = self.wc.data.xmat[self.object_id].reshape(3, 3)[:, 2]
+            self._axis_xy.append(axis[:2].copy())
+            self._sample_steps.append(step)
+            self._peaks = shake_peaks(np.array(self._axis_xy))
+
+    @property
+    def cycle_steps(self) -> list[int]:
+        return [self._sample_steps[p] for p in self._peaks]
+
+    def object_is_placed(self) -> tuple[bool, str]:
+        if len(self.drop_steps) != DROPS:
+            return False, f"{len(self.drop_steps)} drops were added, the recipe needs {DROPS}"
+        axis_z = self.wc.data.xmat[self.object_id].reshape(3, 3)[2, 2]
+        if axis_z < np.cos(MAX_TILT_UPRIGHT):
+            return False, "the flask is not upright"
+        return True, ""
+
+    def extra_details(self) -> dict:
+        return {"dropper_arm": self.dropper_side, "drops": len(self.drop_steps),
+                "drop_steps": [int(s) for s in self.drop_steps]}
+
+    # ---- expert ------------------------------------------------------------------------------
+    def solve_waypoints(self) -> dict[str, dict[str, np.ndarray]]:
+        """Flask arm: "pre", "grasp" (on the clamp), "lift", "swing". Dropper arm: "pre", "grasp",
+        "lift", "hover" (tip over the mouth), "dip"."""
+        u = np.array([np.cos(self.tab_angle), np.sin(self.tab_angle)])
+        tab = np.array([*(self.flask_xy + TAB_GRASP_OUT * u),
+                        TABLE_Z + self.body_height + NECK_LEN / 2 + TAB_GRASP_ABOVE])
+        lift = tab + [0, 0, SHAKE_LIFT]
+        candidates = []
+        # Fingers close across the tab (two yaws of the symmetric gripper); the shake rolls the gripper
+        # about the clamp's axis, so the flask swings sideways, to whichever side the wrist reaches.
+        for yaw, tilt in ((self.tab_angle + np.pi / 2, SHAKE_TILT), (self.tab_angle - np.pi / 2, SHAKE_TILT),
+                          (self.tab_angle + np.pi / 2, -SHAKE_TILT), (self.tab_angle - np.pi / 2, -SHAKE_TILT)):
+            upright = top_down_rotation(yaw)
+            swing = _axis_angle(np.array([*u, 0.0]), tilt) @ upright
+            candidates.append([("pre", tab + [0, 0, 0.08], upright), ("grasp", tab, upright),
+                               ("lift", lift, upright), ("swing", lift + [0, 0, SHAKE_RISE], swing)])
+        wps = {self.side: self.solve_first_reachable(candidates, side=self.side)}
+        tcp_above_tip = self.dropper_height - BULB_GRASP_BELOW
+        grasp = np.array([*self.stand_xy, TABLE_Z + tcp_above_tip])
+        mouth_xy = self.flask_xy
+        points = [("pre", grasp + [0, 0, 0.06]), ("grasp", grasp),
+                  ("lift", grasp + [0, 0, STAND_HEIGHT + 0.05]),
+                  ("hover", np.array([*mouth_xy, self.mouth_z_rest + DROP_HOVER + tcp_above_tip])),
+                  ("dip", np.array([*mouth_xy, self.mouth_z_rest + DROP_DIP + tcp_above_tip]))]
+        wps[self.dropper_side] = self.solve_first_reachable(
+            [[(k, p, top_down_rotation(y)) for k, p in points] for y in (np.pi / 2, -np.pi / 2, 0.0, np.pi)],
+            side=self.dropper_side)
+        return wps
+
+    def _target(self, wps, flask_key: str, flask_grip: float, dropper_key: str | None,
+                dropper_grip: float) -> np.ndarray:
+        poses = {self.side: (wps[self.side][flask_key], flask_grip),
+                 self.dropper_side: None if dropper_key is None else (wps[self.dropper_side][dropper_key],
+                                                                      dropper_grip)}
+        return self.arms_target(poses["left"], poses["right"])
+
+    def expert_segments(self, wps: dict[str, dict[str, np.ndarray]], target_cycles: int) -> list[Segment]:
+        closed, open_ = 0.0, GRIPPER_MAX
+
+        def q(flask_key, dropper_key, flask_grip=closed, dropper_grip=closed):
+            return self._target(wps, flask_key, flask_grip, dropper_key, dropper_grip)
+
+        segs = [Segment(q("pre", "pre", open_, open_), 24, "reach"),
+                Segment(q("grasp", "grasp", open_, open_), 12, "descend"),
+                Segment(q("grasp", "grasp"), 10, "grasp"),
+                Segment(q("grasp", "lift"), 12, "take dropper"),
+                Segment(q("grasp", "hover"), 16, "carry dropper")]
+        for k in range(DROPS):
+            segs += [Segment(q("grasp", "dip"), 5, f"drop {k + 1}"), Segment(q("grasp", "hover"), 5, f"drop {k + 1}")]
+        segs += [Segment(q("grasp", "lift"), 16, "return dropper"),
+                 Segment(q("grasp", "grasp"), 14, "stand dropper"),
+                 Segment(q("grasp", "grasp", closed, open_), 8, "release dropper"),
+                 Segment(q("grasp", "pre", closed, open_), 10, "withdraw"),
+                 Segment(q("lift", None), 16, "lift flask")]  # the dropper arm goes home meanwhile
+        for k in range(target_cycles):
+            segs.append(Segment(q("swing", None), HALF_SHAKE_STEPS, f"shake {k + 1}"))
+            segs.append(Segment(q("lift", None), HALF_SHAKE_STEPS, f"shake {k + 1}", ends_cycle=True))
+        segs += [Segment(q("grasp", None), 16, "place"),
+                 Segment(q("grasp", None, open_), 8, "release"),
+                 Segment(q("pre", None, open_), 10, "withdraw"),
+                 Segment(home_joint_vector(), 20, "return"),
+                 Segment(home_joint_vector(), 12, "rest")]
+        return segs

@@ -1,0 +1,164 @@
+"""ChemicalMixing's evaluator on wrong or tricky behaviour, in the real simulator, with known answers.
+
+Each case edits the expert's own plan (same waypoints, same physics), so the numbers of shakes and of
+drops are known by construction.
+"""
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import make, play
+
+from gym_cyclemanip.expert import Segment
+from gym_cyclemanip.piper import GRIPPER_MAX
+from gym_cyclemanip.tasks.chemical_mixing import DROPS, HALF_SHAKE_STEPS
+from gym_cyclemanip.workcell import home_joint_vector
+
+SEEDS = (0, 1, 2)
+N = 3
+
+
+def setup(seed):
+    env = make("chemical_mixing")
+    env.unwrapped.reset(seed=seed, options={"target_cycles": N})
+    t = env.unwrapped.cyclic_task
+    return env, t, t.solve_waypoints()
+
+
+def index(segs, label_start):
+    return next(k for k, s in enumerate(segs) if s.label.startswith(label_start))
+
+
+def shakes(t, wps, n, top_fraction=1.0):
+    """n shakes of the flask arm (the dropper arm at home), optionally only part of the way to "swing"."""
+    w = wps[t.side]
+    far = w["lift"] + top_fraction * (w["swing"] - w["lift"])
+    segs = []
+    for k in range(n):
+        segs += [Segment(t.arms_target(*_poses(t, far)), HALF_SHAKE_STEPS, f"c{k}"),
+                 Segment(t.arms_target(*_poses(t, w["lift"])), HALF_SHAKE_STEPS, f"c{k}", ends_cycle=True)]
+    return segs
+
+
+def _poses(t, flask_q, grip=0.0):
+    """(left, right) poses for arms_target: the flask arm at `flask_q`, the dropper arm at home."""
+    return ((flask_q, grip), None) if t.side == "left" else (None, (flask_q, grip))
+
+
+def drops(t, wps, n, offset_xy=None):
+    """The dropper's dips, n of them, with the flask held on the table; `offset_xy` (m) moves the
+    hover and dip points sideways by re-solving them."""
+    w = dict(wps[t.dropper_side])
+    if offset_xy is not None:
+        for key in ("hover", "dip"):  # re-solve the shifted points, starting from the expert's own
+            pos, rot = _fk(t, t.dropper_side, w[key])
+            res = t.wc.ik(t.dropper_side, pos + [*offset_xy, 0.0], rot, w[key])
+            assert res.ok
+            w[key] = res.q
+    segs = []
+    for k in range(n):
+        for key in ("dip", "hover"):
+            segs.append(Segment(_both(t, wps, w[key]), 5, f"drop {k + 1}"))
+    return segs
+
+
+def _both(t, wps, dropper_q):
+    flask = (wps[t.side]["grasp"], 0.0)
+    dropper = (dropper_q, 0.0)
+    return t.arms_target(flask, dropper) if t.side == "left" else t.arms_target(dropper, flask)
+
+
+def _fk(t, side, q):
+    """tcp position and rotation of one arm at joints q (on a scratch copy of the state)."""
+    m = t.wc.model
+    d = mujoco.MjData(m)
+    arm = t.wc.arms[side]
+    d.qpos[arm.qpos] = q
+    mujoco.mj_kinematics(m, d)
+    return d.site_xpos[arm.tcp_site].copy(), d.site_xmat[arm.tcp_site].reshape(3, 3).copy()
+
+
+def with_drops(segs, new_drops):
+    """The expert's plan with its drops replaced."""
+    return segs[:index(segs, "drop")] + new_drops + segs[index(segs, "return dropper"):]
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_one_extra_shake_is_counted_and_fails(seed):
+    env, t, wps = setup(seed)
+    report = play(env, t.expert_segments(wps, N + 1))
+    assert report.counted_cycles == N + 1 and report.end_condition_met and not report.success
+    assert report.failure == f"counted {N + 1} cycles, commanded {N}"
+    assert report.details["drops"] == DROPS
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_stopping_mid_shake(seed):
+    """Two full shakes, then the third stops halfway to its tilt and the arm freezes there: a swing
+    that never came back is not a completed shake (and the flask was never set down)."""
+    env, t, wps = setup(seed)
+    segs = t.expert_segments(wps, N)
+    body = shakes(t, wps, 2) + [Segment(t.arms_target(*_poses(t, wps[t.side]["lift"] + 0.5 * (
+        wps[t.side]["swing"] - wps[t.side]["lift"]))), HALF_SHAKE_STEPS, "halfway")]
+    report = play(env, segs[:index(segs, "shake")] + body, extra_hold=60)
+    assert report.counted_cycles == 2 and not report.end_condition_met and not report.success
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_half_tilt_shakes_still_count(seed):
+    env, t, wps = setup(seed)
+    segs = t.expert_segments(wps, N)
+    report = play(env, segs[:index(segs, "shake")] + shakes(t, wps, N, 0.5) + segs[index(segs, "place"):])
+    assert report.counted_cycles == N and report.success
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_tremor_while_held_up_counts_nothing(seed):
+    env, t, wps = setup(seed)
+    segs = t.expert_segments(wps, N)
+    rng = np.random.default_rng(seed)
+    lift = wps[t.side]["lift"]
+    tremor = [Segment(t.arms_target(*_poses(t, lift + rng.normal(0, 0.003, 6))), 1, "tremor") for _ in range(80)]
+    report = play(env, segs[:index(segs, "shake")] + tremor + segs[index(segs, "place"):])
+    assert report.counted_cycles == 0 and report.end_condition_met and not report.success
+    assert report.failure == f"counted 0 cycles, commanded {N}"
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.parametrize("n_drops", [2, 4])
+def test_wrong_number_of_drops_fails_the_end_condition(seed, n_drops):
+    env, t, wps = setup(seed)
+    segs = with_drops(t.expert_segments(wps, N), drops(t, wps, n_drops))
+    report = play(env, segs)
+    assert report.details["drops"] == n_drops and report.counted_cycles == N
+    assert not report.end_condition_met and not report.success
+    assert report.failure == f"end condition not met: {n_drops} drops were added, the recipe needs {DROPS}"
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_drops_beside_the_mouth_do_not_count(seed):
+    """The same three dips 3 cm to the side of the mouth add nothing to the flask."""
+    env, t, wps = setup(seed)
+    segs = with_drops(t.expert_segments(wps, N), drops(t, wps, DROPS, offset_xy=(0.0, 0.03)))
+    report = play(env, segs)
+    assert report.details["drops"] == 0 and not report.success
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_dropping_the_flask_fails_as_dropped(seed):
+    env, t, wps = setup(seed)
+    segs = t.expert_segments(wps, N)
+    # Let go at the top of a swing, ~12 cm above the table.
+    let_go = [Segment(t.arms_target(*_poses(t, wps[t.side]["swing"])), HALF_SHAKE_STEPS, "up"),
+              Segment(t.arms_target(*_poses(t, wps[t.side]["swing"], GRIPPER_MAX)), 6, "drop"),
+              Segment(home_joint_vector(), 25, "return"), Segment(home_joint_vector(), 20, "rest")]
+    report = play(env, segs[:index(segs, "shake")] + shakes(t, wps, 1) + let_go)
+    assert report.details["dropped"] and not report.success
+    assert report.failure == "object dropped while held" and report.counted_cycles <= 1
+
+
+def test_standing_still_counts_nothing():
+    env, t, wps = setup(0)
+    report = play(env, [Segment(home_joint_vector(), 200, "still")])
+    assert report.counted_cycles == 0 and report.details["drops"] == 0
+    assert not report.end_condition_met and not report.success
