@@ -52,6 +52,9 @@ class CyclicTask(ABC):
     # The key object counts as handled ("lifted") once held this far above its rest height; a task whose
     # object stays on the table (a rolling pin) sets -inf, so that holding it is enough.
     lift_detect: ClassVar[float] = LIFT_DETECT
+    # A task whose count is fixed by its definition (MorseTapping: SOS is 9 taps). The env then
+    # validates a requested target_cycles and ignores it; info["target_cycles"] reports this number.
+    fixed_cycles: ClassVar[int | None] = None
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
@@ -196,6 +199,11 @@ class CyclicTask(ABC):
     def extra_details(self) -> dict:
         """Task-specific entries for the report's `details` (e.g. per-knife counts)."""
         return {}
+
+    def extra_success(self) -> bool:
+        """A further success requirement beyond count and end condition (MorseTapping: the SOS pattern);
+        the env's live `is_success` includes it. A task that overrides it must also apply it in `report`."""
+        return True
 
     # ---- shared machinery --------------------------------------------------------------------
     @property
