@@ -99,9 +99,13 @@ class CycleManipConfig(DiffusionConfig):
     prediction_type: str = "sample"
     pretrained_backbone_weights: str | None = None  # image option: nothing is downloaded at run time
     use_group_norm: bool = True
+    # STATE passes LeRobot's normaliser unchanged: the model scales its low-dim inputs itself (recent state
+    # by its min/max, the dense history by its difference std, clouds by their per-channel range), because
+    # lerobot-train's resume/finetune path re-targets the normaliser at every input feature, and per-point
+    # min/max of an (N, 6) cloud or min/max of raw poses are not what these encoders want.
     normalization_mapping: dict[str, NormalizationMode] = field(default_factory=lambda: {
         "VISUAL": NormalizationMode.MEAN_STD,
-        "STATE": NormalizationMode.MIN_MAX,
+        "STATE": NormalizationMode.IDENTITY,
         "ACTION": NormalizationMode.MIN_MAX,
     })
 
@@ -150,6 +154,9 @@ class CycleManipConfig(DiffusionConfig):
         return self.high_overhead_key in self.image_features
 
     def validate_features(self) -> None:
+        if self.normalization_mapping.get("STATE", NormalizationMode.IDENTITY) is not NormalizationMode.IDENTITY:
+            raise ValueError("normalization_mapping['STATE'] must be IDENTITY for the cyclemanip policy: it scales "
+                             "its low-dim inputs itself (see the comment on normalization_mapping)")
         needed = {"recent_key": self.recent_key, "high_overhead_key": self.high_overhead_key}
         if self.use_history:
             needed["history_key"] = self.history_key

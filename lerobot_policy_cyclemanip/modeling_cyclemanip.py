@@ -63,6 +63,9 @@ class CycleManipModel(nn.Module):
         fused_in = c.n_high_frames * high_dim
         recent_dim = c.input_features[c.recent_key].shape[0]
         self.recent_encoder = RecentStateEncoder(recent_dim, c.recent_feature_dim)
+        # Min/max of the recent-state key, from the dataset stats (set by the policy; saved with it).
+        self.register_buffer("recent_low", -torch.ones(recent_dim))
+        self.register_buffer("recent_high", torch.ones(recent_dim))
         fused_in += c.recent_feature_dim
         if c.use_history:
             hist_dim = c.input_features[c.history_key].shape[0]
@@ -100,6 +103,8 @@ class CycleManipModel(nn.Module):
     def condition(self, high_feats: Tensor, recent: Tensor, history: Tensor | None, history_pad: Tensor | None,
                   tasks: list[str] | None) -> tuple[Tensor, Tensor]:
         """(global condition for the UNet, f_lh for the progress head)."""
+        span = (self.recent_high - self.recent_low).clamp_min(1e-6)
+        recent = 2 * (recent - self.recent_low) / span - 1
         parts = [high_feats.flatten(1), self.recent_encoder(recent)]
         if self.config.use_history:
             diffs = pose_differences_recent_first(history, history_pad) / self.history_diff_std
@@ -167,16 +172,19 @@ class CycleManipPolicy(PreTrainedPolicy):
         self.reset()
 
     def _set_scales(self, dataset_stats, dataset_meta) -> None:
-        """Input scales that the normaliser does not cover, from the dataset (a loaded checkpoint then
-        overwrites them with the saved ones)."""
+        """Scales of the STATE inputs (which LeRobot's normaliser passes unchanged), from the dataset; a
+        loaded checkpoint then overwrites them with the saved ones."""
         c = self.config
+        if dataset_stats and c.recent_key in dataset_stats:
+            st = dataset_stats[c.recent_key]
+            self.model.recent_low.copy_(torch.as_tensor(np.asarray(st["min"]), dtype=torch.float32).reshape(-1))
+            self.model.recent_high.copy_(torch.as_tensor(np.asarray(st["max"]), dtype=torch.float32).reshape(-1))
         if not c.uses_image_history and dataset_stats and c.high_overhead_key in dataset_stats:
-            st = dataset_stats[c.high_overhead_key]
+            low, high = (np.asarray(dataset_stats[c.high_overhead_key][k], dtype=np.float32) for k in ("min", "max"))
+            channels = 6 if low.size % 6 == 0 else 3  # stats are per point: (N, C)
             n = self.model.points_low.shape[0]
-            low = torch.as_tensor(np.asarray(st["min"]), dtype=torch.float32).reshape(-1, 6 if st["min"].size % 6 == 0 else 3)
-            high = torch.as_tensor(np.asarray(st["max"]), dtype=torch.float32).reshape(low.shape)
-            self.model.points_low.copy_(low.amin(0)[:n])
-            self.model.points_high.copy_(high.amax(0)[:n])
+            self.model.points_low.copy_(torch.from_numpy(low.reshape(-1, channels).min(0)[:n]))
+            self.model.points_high.copy_(torch.from_numpy(high.reshape(-1, channels).max(0)[:n]))
         if c.use_history and dataset_meta is not None and getattr(dataset_meta, "root", None) is not None:
             std = pose_difference_std(dataset_meta.root, c.history_key)
             self.model.history_diff_std.copy_(torch.as_tensor(std))

@@ -1,8 +1,9 @@
 """Pre/post-processors of the `cyclemanip` policy.
 
 Preprocessor: Rename -> AddBatchDim -> CycleManipHistory -> Device -> Normalizer. Postprocessor:
-Unnormalizer -> Device(cpu). The rename and device steps keep their standard names, which `lerobot-eval`
-overrides (notes/lerobot-0.6.1.md §2a).
+Unnormalizer -> Device(cpu). The standard steps keep their standard names, which `lerobot-eval` and
+`lerobot-train --resume` override (notes/lerobot-0.6.1.md §2a). The normaliser handles images (mean/std)
+and actions (min/max); STATE features pass it unchanged and the model scales them itself.
 
 `CycleManipHistoryStep` is the policy's own data path for training. A training batch from `lerobot-train`
 holds the current frame of every key plus each sample's global `index`; the step replaces
@@ -25,10 +26,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from lerobot.configs.types import FeatureType, PipelineFeatureType, PolicyFeature
-from lerobot.processor import NormalizerProcessorStep, ProcessorStep, ProcessorStepRegistry, TransitionKey
+from lerobot.configs.types import PipelineFeatureType, PolicyFeature
+from lerobot.processor import ProcessorStep, ProcessorStepRegistry, TransitionKey
 from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
-from lerobot.utils.constants import ACTION
 
 from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig
 from lerobot_policy_cyclemanip.history_store import EpisodeHistoryStore, VideoHistory
@@ -118,25 +118,12 @@ class CycleManipHistoryStep(ProcessorStep):
         return features  # per-frame features are unchanged; only a time axis is added in training
 
 
-def normalized_features(config: CycleManipConfig) -> dict[str, PolicyFeature]:
-    """What LeRobot's normalizer handles: the recent state, an image history, the action. The dense
-    history is scaled inside the model (by its within-episode difference std) and the point cloud by its
-    per-channel range, since per-frame min/max of a (N, 6) cloud is meaningless per point."""
-    keep = {config.recent_key, ACTION}
-    if config.uses_image_history:
-        keep.add(config.high_overhead_key)
-    all_features = {**config.input_features, **config.output_features}
-    return {k: f for k, f in all_features.items() if k in keep or f.type is FeatureType.ACTION}
-
-
 def make_cyclemanip_pre_post_processors(config: CycleManipConfig, dataset_stats=None, dataset_meta=None):
     steps = make_default_policy_processor_steps(config, dataset_stats)
-    normalize = NormalizerProcessorStep(features=normalized_features(config),
-                                        norm_map=config.normalization_mapping, stats=dataset_stats)
     root = getattr(dataset_meta, "root", None) or config.dataset_root
     repo_id = getattr(dataset_meta, "repo_id", None) or config.dataset_repo_id
     history = CycleManipHistoryStep.from_policy_config(config, dataset_root=root, repo_id=repo_id)
     return make_policy_processor_pipelines(
-        input_steps=[steps.rename_observations, steps.add_batch_dim, history, steps.to_device, normalize],
+        input_steps=[steps.rename_observations, steps.add_batch_dim, history, steps.to_device, steps.normalize],
         output_steps=[steps.unnormalize, steps.to_cpu],
     )
