@@ -28,7 +28,10 @@ import numpy as np
 import torch
 from lerobot.configs.types import PipelineFeatureType, PolicyFeature
 from lerobot.processor import ProcessorStep, ProcessorStepRegistry, TransitionKey
-from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
+from lerobot.processor.factory import (
+    make_default_policy_processor_steps,
+    make_policy_processor_pipelines,
+)
 
 from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig
 from lerobot_policy_cyclemanip.history_store import EpisodeHistoryStore, VideoHistory
