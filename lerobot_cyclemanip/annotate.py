@@ -134,9 +134,6 @@ def decide(marks: np.ndarray | None, detector: list[int] | None, target: int | N
 
 def annotate(root: Path, task: str | None = None, source: str = "auto", output: Path | None = None,
              repo_id: str = "local/annotated") -> list[EpisodeDecision]:
-    from lerobot.datasets.dataset_tools import modify_features, recompute_stats
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
     root = Path(root)
     if source not in SOURCES:
         raise AnnotationError(f"unknown --source {source!r}; choose one of {SOURCES}")
@@ -145,6 +142,10 @@ def annotate(root: Path, task: str | None = None, source: str = "auto", output: 
     if task is not None and task not in TRACE_RULES:
         raise AnnotationError(f"no trajectory counter for task {task!r}; known: {sorted(TRACE_RULES)} "
                               "(or annotate from the cycle-key marks alone: omit --task)")
+    # LeRobot's dataset stack is heavy to import: only after the checks above
+    from lerobot.datasets.dataset_tools import modify_features, recompute_stats
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
     ds = LeRobotDataset(repo_id, root=root)
     feats = ds.meta.features
     action_names = list(feats["action"]["names"])

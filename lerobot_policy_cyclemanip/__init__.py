@@ -1,8 +1,7 @@
 """Discovery shim: LeRobot imports the module named like this distribution (`lerobot_policy_cyclemanip`)
 and nothing else, so this module imports the parts that register themselves with LeRobot."""
 
-from lerobot_cyclemanip import lerobot_env  # noqa: F401  registers --env.type=cyclemanip
-from lerobot_cyclemanip import robots, teleoperators  # noqa: F401  registers --robot.type / --teleop.type
+from lerobot_cyclemanip import lerobot_env, robots, teleoperators  # noqa: F401  register env/robot/teleop
 from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig  # registers --policy.type
 from lerobot_policy_cyclemanip.modeling_cyclemanip import CycleManipPolicy
 from lerobot_policy_cyclemanip.processor_cyclemanip import (  # registers the history step for checkpoints

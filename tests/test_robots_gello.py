@@ -42,25 +42,29 @@ def test_protocol_helpers_match_the_documented_examples():
     assert unstuff(stuff(b"\xff\xff\xfd\xff\xff\xfd")) == b"\xff\xff\xfd\xff\xff\xfd"
 
 
-def calibrate_with_lerobot(chain, calib_dir: Path, *extra):
-    """Run `lerobot-calibrate` the way a person does: ENTER at the pose, squeeze the trigger, ENTER."""
+def calibrate_with_lerobot(chains, calib_dir: Path, *extra, teleop="gello", port_flags=None):
+    """Run `lerobot-calibrate` the way a person does, arm after arm: ENTER at the pose, squeeze the
+    trigger fully and release it, ENTER."""
+    port_flags = port_flags or [f"--teleop.port={chains[0].port}"]
     proc = subprocess.Popen(
-        [str(BIN / "lerobot-calibrate"), "--teleop.type=gello", f"--teleop.port={chain.port}",
-         "--teleop.id=leader", f"--teleop.calibration_dir={calib_dir}", "--teleop.cycle_key=null",
-         "--teleop.cycle_udp_port=null", *extra],
+        [str(BIN / "lerobot-calibrate"), f"--teleop.type={teleop}", *port_flags, "--teleop.id=leader",
+         f"--teleop.calibration_dir={calib_dir}", "--teleop.cycle_key=null", "--teleop.cycle_udp_port=null",
+         *extra],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    trigger = chain.servos[7]
-    proc.stdin.write("\n")  # "Hold the Gello in the calibration pose ... press ENTER"
-    proc.stdin.flush()
-    deadline = time.monotonic() + 60
-    reads = trigger.present_position_reads
-    while trigger.present_position_reads < reads + 5 and time.monotonic() < deadline:
-        time.sleep(0.02)  # wait until the range recording polls the trigger
-    for enc in (1800, 1400, 1000, 1400, 1800, 1810):  # squeeze fully and release
-        chain.move(7, enc)
-        time.sleep(0.1)
-    proc.stdin.write("\n")
-    proc.stdin.flush()
+    for chain in chains:
+        trigger = chain.servos[7]
+        rest = trigger.encoder
+        proc.stdin.write("\n")  # "Hold the Gello in the calibration pose ... press ENTER"
+        proc.stdin.flush()
+        deadline = time.monotonic() + 60
+        reads = trigger.present_position_reads
+        while trigger.present_position_reads < reads + 5 and time.monotonic() < deadline:
+            time.sleep(0.02)  # wait until the range recording polls the trigger
+        for enc in (rest, rest - 400, rest - 800, rest - 400, rest, rest + 10):  # squeeze fully, release
+            chain.move(7, enc)
+            time.sleep(0.1)
+        proc.stdin.write("\n")
+        proc.stdin.flush()
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0, out[-3000:]
     return out
@@ -70,7 +74,7 @@ def test_lerobot_calibrate_then_gello_reads_piper_joints_and_the_cycle_key(tmp_p
     with SimulatedDynamixelChain({i: "xl330-m288" for i in range(1, 8)}) as chain:
         for i, enc in POSE.items():
             chain.move(i, enc)
-        out = calibrate_with_lerobot(chain, tmp_path, "--teleop.joint_signs=[1,-1,1,1,1,1]",
+        out = calibrate_with_lerobot([chain], tmp_path, "--teleop.joint_signs=[1,-1,1,1,1,1]",
                                      "--teleop.calibration_pose_deg=[0,90,-90,0,0,0]")
         assert "Calibration saved to" in out
         cal = json.loads((tmp_path / "leader.json").read_text())
@@ -122,3 +126,53 @@ def test_bad_gello_configs_are_refused():
         GelloConfig(port="x", joint_signs=[1, 2, 1, 1, 1, 1])
     with pytest.raises(ValueError, match="ids must differ"):
         GelloConfig(port="x", gripper_id=1)
+
+
+def test_bi_gello_teleoperates_the_twin_through_lerobot_record(tmp_path):
+    """A person on two (simulated) Gellos drives `bi_piper_sim` through lerobot-record, pressing the
+    cycle key once: the dataset's actions follow the Gellos, the twin follows the actions."""
+    servos = {i: "xl330-m288" for i in range(1, 8)}
+    with SimulatedDynamixelChain(servos) as left, SimulatedDynamixelChain(servos) as right:
+        from gym_cyclemanip.workcell import HOME_ARM_Q
+
+        home_deg = np.rad2deg(HOME_ARM_Q).round(1).tolist()
+        pose = "[" + ",".join(f"{v:g}" for v in home_deg) + "]"
+        for chain in (left, right):
+            for i in range(1, 8):
+                chain.move(i, 2048)
+        flags = [f"--teleop.left_arm.port={left.port}", f"--teleop.right_arm.port={right.port}"]
+        calibrate_with_lerobot([left, right], tmp_path / "cal", f"--teleop.left_arm.calibration_pose_deg={pose}",
+                               f"--teleop.right_arm.calibration_pose_deg={pose}", teleop="bi_gello",
+                               port_flags=flags)
+        port = free_port()
+        root = tmp_path / "rec"
+        proc = subprocess.Popen(
+            [str(BIN / "lerobot-record"), "--robot.type=bi_piper_sim", "--robot.id=twin_gello",
+             "--robot.image_size=0", "--robot.max_relative_target=0.2", "--teleop.type=bi_gello", *flags,
+             "--teleop.id=leader", f"--teleop.calibration_dir={tmp_path / 'cal'}", "--teleop.cycle_key=null",
+             f"--teleop.cycle_udp_port={port}", "--dataset.repo_id=local/gello_twin", f"--dataset.root={root}",
+             "--dataset.num_episodes=1", "--dataset.episode_time_s=4", "--dataset.fps=20",
+             "--dataset.single_task=shake the bottle once", "--dataset.push_to_hub=false",
+             "--dataset.video=false", "--play_sounds=false", "--display_data=false"],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        polled = left.servos[1]
+        deadline = time.monotonic() + 120
+        while polled.present_position_reads < 40 and time.monotonic() < deadline:
+            time.sleep(0.05)  # recording has started: the leader is being read
+        left.move(1, 2048 + 512)  # the person turns the left shoulder by 45 degrees...
+        time.sleep(0.5)
+        send_mark(port)  # ...and marks a cycle
+        out, _ = proc.communicate(timeout=120)
+        assert proc.returncode == 0, out[-3000:]
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/gello_twin", root=root)
+    action = np.stack(ds.hf_dataset.with_format("numpy")["action"])
+    state = np.stack(ds.hf_dataset.with_format("numpy")["observation.state"])
+    names = ds.features["action"]["names"]
+    j1 = names.index("left_joint_1.pos")
+    assert np.allclose(action[0, :14:7], [HOME_ARM_Q[0], HOME_ARM_Q[0]], atol=np.deg2rad(0.5))
+    assert action[-1, j1] == pytest.approx(HOME_ARM_Q[0] + np.pi / 4, abs=np.deg2rad(0.5))
+    assert state[-1, j1] == pytest.approx(action[-1, j1], abs=0.05)  # the twin followed
+    assert action[0, -1] == 0 and action[-1, -1] == 1  # cycle.marks

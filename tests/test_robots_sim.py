@@ -4,6 +4,7 @@ of the trained policy on the twin, and a hardware loss in the middle of a record
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -143,7 +144,9 @@ def test_lerobot_rollout_runs_the_trained_policy_on_the_twin(trained, tmp_path):
              "--robot.cycle_marks=false", f"--task={TASK}", "--duration=3", "--fps=20",
              "--play_sounds=false", "--display_data=false"], cwd=tmp_path)
     log = p.stdout + p.stderr
-    assert "deploy BiPiperSim connected" in log and "deploy BiPiperSim disconnected" in log
+    assert "deploy BiPiperSim connected" in log and "action_keys=14" in log
+    commands = int(re.search(r"deploy BiPiperSim disconnected after (\d+) commands", log).group(1))
+    assert commands >= 5  # the policy's actions (and the return to the start pose) reached the twin
 
 
 def test_hardware_lost_mid_recording_keeps_the_saved_episodes(tmp_path):

@@ -115,7 +115,7 @@ class BiPiperSim(Robot):
         self.env.close()
         self.env = None
         SCENES.pop(self.id or self.name, None)
-        logger.info(f"{self} disconnected")
+        logger.info(f"{self} disconnected after {self._commands} commands")
 
     # ---- the world ---------------------------------------------------------------------------
     def reset_scene(self, plan_expert: bool = True):

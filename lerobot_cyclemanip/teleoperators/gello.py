@@ -70,6 +70,14 @@ class Gello(Teleoperator):
     def configure(self) -> None:
         self.arm.configure()
 
+    def setup_motors(self) -> None:
+        """`lerobot-setup-motors`: give each servo its id, one at a time (the trigger first)."""
+        bus = self.arm._make_bus()
+        for motor in reversed(bus.motors):
+            input(f"Connect the controller board to the '{motor}' servo only and press ENTER.")
+            bus.setup_motor(motor)
+            print(f"'{motor}' servo id set to {bus.motors[motor].id}")
+
     def get_action(self) -> dict:
         if not self.arm.is_connected:
             raise DeviceNotConnectedError(f"{self} is not connected")
