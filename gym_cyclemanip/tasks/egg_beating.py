@@ -5,9 +5,9 @@ One cycle is one revolution of the whisk head around the bowl's axis. It is coun
 alone: the head's angle around the bowl's vertical axis (bowl centre to head centre, in the table
 plane), unwrapped and summed once per control step, but only while the whisk is held, the bowl is held
 by the other arm, and the head is inside the bowl (below the rim, inside the wall). Revolution k counts
-once the summed angle reaches k turns less REV_TOLERANCE (30 degrees), so the expert, which ends its last
-circle where it began, is not cut short by a few degrees of tracking lag, while 3/4 of a circle never
-counts. The sum is signed, so stirring back and forth cancels out and does not count; an increment
+once the summed angle reaches k turns less REV_TOLERANCE (45 degrees): the expert ends its last circle
+where it began, and its tracking lag leaves it up to 15 degrees short (measured over 40 episodes), so the
+allowance is three times that, while 3/4 of a circle (270 degrees) never counts. The sum is signed, so stirring back and forth cancels out and does not count; an increment
 above MAX_STEP_ANGLE (90 degrees in one 50 ms step) means the head passed next to the axis (where the
 angle is meaningless) and is dropped; so are samples within MIN_RADIUS of the axis.
 """
@@ -40,7 +40,7 @@ RIM_CLEARANCE = 0.02  # ...and this far above the rim when carried in and out
 STIR_RADIUS = 0.028  # the expert circles the head this far from the bowl's axis
 STIR_POINTS = 12  # waypoints per circle: short hops keep the joint-space path on the circle
 STIR_STEP = 2  # control steps between them: one circle in 1.2 s
-REV_TOLERANCE = np.deg2rad(30)
+REV_TOLERANCE = np.deg2rad(45)
 MAX_STEP_ANGLE = np.deg2rad(90)
 MIN_RADIUS = 0.006
 MAX_TILT_UPRIGHT = np.deg2rad(15)

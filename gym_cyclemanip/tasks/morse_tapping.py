@@ -17,7 +17,8 @@ split into two groups at the split of their logarithms with the smallest within-
 in 1-D, exhaustive). The split is accepted only if the shortest long tap lasts at least
 MIN_LONG_SHORT_RATIO times the longest short one; otherwise all taps are one class (long when they
 last DAH_MIN_S or more), which never reads as SOS. The expert's short taps touch for ~0.1 s and its
-long ones for ~0.6 s (ratio ~5), so 1.6 leaves a wide margin both ways.
+long ones for ~0.6 s (shortest dah / longest dit >= 5.7 over 40 episodes), so 1.6 leaves a wide margin
+both ways, and a hand whose taps are all slower still reads correctly.
 """
 
 from __future__ import annotations
@@ -151,8 +152,11 @@ class MorseTapping(CyclicTask):
 
     # ---- detector ----------------------------------------------------------------------------
     def _tips_height(self) -> float:
-        """Lowest finger-tip height of either arm above the cap's rest top (tips point down)."""
-        return min(self.wc.tcp(side)[2] for side in self.wc.arms) - TIP_BELOW_TCP - self.cap_top_rest
+        """Finger-tip height above the cap's rest top of the arm nearest the button (tips pointing
+        down); the nearest, so that the other arm resting low elsewhere cannot block the re-arm."""
+        cap_xy = self.wc.data.geom_xpos[self.cap_geom][:2]
+        tcp = min((self.wc.tcp(side) for side in self.wc.arms), key=lambda p: np.linalg.norm(p[:2] - cap_xy))
+        return float(tcp[2]) - TIP_BELOW_TCP - self.cap_top_rest
 
     def _near_distance(self) -> float:
         """Smallest distance from either tcp to the cap, less the gripper's reach below the tcp."""
