@@ -176,3 +176,23 @@ def test_bi_gello_teleoperates_the_twin_through_lerobot_record(tmp_path):
     assert action[-1, j1] == pytest.approx(HOME_ARM_Q[0] + np.pi / 4, abs=np.deg2rad(0.5))
     assert state[-1, j1] == pytest.approx(action[-1, j1], abs=0.05)  # the twin followed
     assert action[0, -1] == 0 and action[-1, -1] == 1  # cycle.marks
+
+
+def test_setup_motors_gives_each_servo_its_id(monkeypatch, tmp_path):
+    """`lerobot-setup-motors` flow: the person connects one factory-new servo (id 1) at a time."""
+    from lerobot_cyclemanip.teleoperators.dynamixel_sim import Servo
+
+    with SimulatedDynamixelChain({}) as chain:
+        installed = []
+
+        def connect_next_servo(prompt):
+            servo = Servo(1, "xl330-m288")
+            chain.servos = {0: servo}
+            installed.append((prompt, servo))
+            return ""
+
+        monkeypatch.setattr("builtins.input", connect_next_servo)
+        Gello(GelloConfig(port=chain.port, id="new", calibration_dir=tmp_path, cycle_key=None,
+                          cycle_udp_port=None)).setup_motors()
+    assert ["'gripper'" in installed[0][0], "'joint_1'" in installed[-1][0]] == [True, True]
+    assert [s.id for _, s in installed] == [7, 6, 5, 4, 3, 2, 1]

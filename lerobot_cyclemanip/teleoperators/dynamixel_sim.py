@@ -170,8 +170,9 @@ class SimulatedDynamixelChain:
             return [self._status(by_id[target], by_id[target].read(addr, length))]
         if instruction == WRITE and target in by_id:
             addr = struct.unpack_from("<H", params)[0]
+            reply = self._status(by_id[target])  # a new ID takes effect after this reply, as LeRobot expects
             by_id[target].write(addr, params[2:])
-            return [self._status(by_id[target])]
+            return [reply]
         if instruction == SYNC_READ:
             addr, length = struct.unpack_from("<HH", params)
             return [self._status(by_id[i], by_id[i].read(addr, length)) for i in params[4:] if i in by_id]

@@ -18,6 +18,7 @@ from lerobot_cyclemanip.teleoperators.cycle_key import CycleKey
 from lerobot_cyclemanip.teleoperators.gello_arm import GelloArm
 
 logger = logging.getLogger(__name__)
+FACTORY_BAUDRATE, FACTORY_ID = 57600, 1
 
 
 class Gello(Teleoperator):
@@ -75,7 +76,10 @@ class Gello(Teleoperator):
         bus = self.arm._make_bus()
         for motor in reversed(bus.motors):
             input(f"Connect the controller board to the '{motor}' servo only and press ENTER.")
-            bus.setup_motor(motor)
+            try:  # a factory-new XL330 is id 1 at 57600 baud: try that before scanning (seconds per rate)
+                bus.setup_motor(motor, initial_baudrate=FACTORY_BAUDRATE, initial_id=FACTORY_ID)
+            except (RuntimeError, ConnectionError):
+                bus.setup_motor(motor)
             print(f"'{motor}' servo id set to {bus.motors[motor].id}")
 
     def get_action(self) -> dict:
