@@ -12,7 +12,9 @@ Per episode the labels come from (`--source auto`): the marks when they agree wi
 trajectory when the marks disagree and the trajectory count equals the number the instruction states
 (a missed or double key press is repaired); otherwise the marks, flagged in the report. The dataset gets
 `cycle.count` (cycles completed before the frame's action), `cycle.target` (N) and `cycle.progress`
-(t / T), like generated datasets; `cycle.marks` leaves `action`; statistics are recomputed. The result
+(t / T), like generated datasets, and `observation.ee_pose` (forward kinematics of the recorded joints,
+the cyclemanip policy's dense history) when it is missing; `cycle.marks` leaves `action`; statistics are
+recomputed. The result
 replaces the dataset in place (written beside it first) unless `--output` is given, and
 `meta/cyclemanip_annotation.json` says what was decided for every episode.
 """
@@ -67,28 +69,35 @@ def target_from_instruction(text: str) -> int | None:
     return _WORDS.get(m.group(1)) if m else None
 
 
-def tcp_traces(joints14: np.ndarray) -> np.ndarray:
-    """(T, 2, 3) tcp positions of both arms from (T, 14) joint vectors [L6, Lgrip, R6, Rgrip]."""
+def ee_poses(joints14: np.ndarray) -> np.ndarray:
+    """(T, 16) end-effector poses like gym_cyclemanip's `ee_pose` (per arm: tcp xyz, quaternion wxyz,
+    gripper) from (T, 14) joint vectors [L6, Lgrip, R6, Rgrip], by forward kinematics of the Piper model."""
     import mujoco
 
-    from gym_cyclemanip.scene import ARMS, build_scene
+    from gym_cyclemanip.scene import build_scene
     from gym_cyclemanip.workcell import Workcell
 
     wc = Workcell(build_scene(None, 32, 32))
-    out = np.empty((len(joints14), 2, 3))
+    out = np.empty((len(joints14), 16))
     for t, q in enumerate(joints14):
         wc.set_joint_vector(np.asarray(q, dtype=float))
         mujoco.mj_kinematics(wc.model, wc.data)
-        out[t] = [wc.tcp(side) for side in ARMS]
+        out[t] = wc.ee_pose()
     return out
 
 
-def trajectory_cycles(task: str, state14: np.ndarray, action14: np.ndarray) -> list[int]:
+def tcp_traces(joints14: np.ndarray) -> np.ndarray:
+    """(T, 2, 3) tcp positions of both arms."""
+    return ee_poses(joints14).reshape(-1, 2, 8)[:, :, :3]
+
+
+def trajectory_cycles(task: str, state14: np.ndarray, action14: np.ndarray,
+                      tcp: np.ndarray | None = None) -> list[int]:
     """Frame indices of the cycles seen in one episode's end-effector trajectory."""
     from scipy.signal import find_peaks
 
     sign = TRACE_RULES[task]
-    tcp = tcp_traces(state14)
+    tcp = tcp_traces(state14) if tcp is None else tcp
     best: list[int] = []
     for arm, grip_col in ((0, 6), (1, 13)):
         grip = action14[:, grip_col]
@@ -172,6 +181,11 @@ def annotate(root: Path, task: str | None = None, source: str = "auto", output: 
     tasks = {int(i): t for t, i in zip(ds.meta.tasks.index, ds.meta.tasks["task_index"])}
 
     n = len(action)
+    # Recorded datasets have joints only; the end-effector poses (the cyclemanip policy's dense history)
+    # come from forward kinematics, as in generated datasets.
+    bimanual_piper = len(state_names) == 14 and len(joint_idx) == 14
+    add_ee = bimanual_piper and "observation.ee_pose" not in feats
+    ee = ee_poses(state) if bimanual_piper else None
     count = np.zeros((n, 1), np.int64)
     target = np.zeros((n, 1), np.int64)
     progress = np.zeros((n, 1), np.float32)
@@ -181,7 +195,9 @@ def annotate(root: Path, task: str | None = None, source: str = "auto", output: 
         T = len(rows)
         stated = target_from_instruction(tasks[int(task_index[rows[0]])])
         marks = action[rows, action_names.index(CYCLE_MARKS)] if has_marks else None
-        det = (trajectory_cycles(task, state[rows], action[rows][:, joint_idx]) if task is not None else None)
+        tcp = ee[rows].reshape(-1, 2, 8)[:, :, :3] if ee is not None else None
+        det = (trajectory_cycles(task, state[rows], action[rows][:, joint_idx], tcp) if task is not None
+               else None)
         counts, used, note = decide(marks, det, stated, source, T)
         count[rows, 0] = counts
         target[rows, 0] = stated if stated is not None else counts[-1]
@@ -198,6 +214,11 @@ def annotate(root: Path, task: str | None = None, source: str = "auto", output: 
         "cycle.target": (target, {"dtype": "int64", "shape": (1,), "names": ["target_cycles"]}),
         "cycle.progress": (progress, {"dtype": "float32", "shape": (1,), "names": ["progress"]}),
     }
+    if add_ee:
+        from gym_cyclemanip.workcell import EE_NAMES
+
+        add["observation.ee_pose"] = (ee.astype(np.float32),
+                                      {"dtype": "float32", "shape": (16,), "names": list(EE_NAMES)})
     remove = [k for k in LABELS if k in feats]
     if remove:  # repairing: LeRobot refuses to add a feature that exists, so drop the old labels first
         stripped = final.with_name(final.name + ".stripped")

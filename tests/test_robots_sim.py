@@ -53,7 +53,8 @@ def per_episode(ds, key):
 def recorded(tmp_path_factory):
     """Two episodes; the operator forgets to press the cycle key on every 2nd cycle (the 2nd episode)."""
     root = tmp_path_factory.mktemp("rec") / "twin"
-    record(root, "--teleop.forget_every=2")
+    p = record(root, "--teleop.forget_every=2")
+    root.with_suffix(".log").write_text(p.stdout + p.stderr)
     return root
 
 
@@ -69,6 +70,10 @@ def test_lerobot_record_on_the_twin_writes_a_dataset_with_cycle_marks(recorded):
     assert ds.features["action"]["names"] == [*real.observation_features, "cycle.marks"]
     assert tuple(ds.features["observation.images.head"]["shape"]) == (48, 48, 3)
     assert ds[0]["task"] == TASK
+    log = recorded.with_suffix(".log").read_text()
+    # the twin's own evaluator (physics, not the operator) judged both demonstrations successful
+    assert "twin BiPiperSim: scene episode 0: counted 1/1 cycles, success=True" in log
+    assert "twin BiPiperSim: scene episode 1: counted 1/1 cycles, success=True" in log
     marks = [a[:, -1] for a in per_episode(ds, "action")]
     assert marks[0][0] == 0 and marks[0][-1] == 1  # the cycle of episode 0 was marked...
     assert marks[1][0] == 1 and marks[1][-1] == 1  # ...the one of episode 1 was forgotten
@@ -80,28 +85,45 @@ def test_lerobot_record_on_the_twin_writes_a_dataset_with_cycle_marks(recorded):
         assert np.ptp(s[:, :14], axis=0).max() > 0.3  # the arm moved
 
 
-def test_annotate_adds_counts_and_repairs_the_forgotten_mark(recorded, tmp_path):
-    root = tmp_path / "annotated"
+@pytest.fixture(scope="module")
+def annotated(recorded, tmp_path_factory):
+    """The recording annotated in place (on a copy), as a user runs it."""
+    root = tmp_path_factory.mktemp("annotated") / "twin"
     shutil.copytree(recorded, root)
     out = run([BIN / "cyclemanip", "annotate", "--dataset", root, "--task", "bottle_shaking"]).stdout
+    return root, out
+
+
+def test_annotate_adds_counts_and_repairs_the_forgotten_mark(annotated, tmp_path):
+    root, out = annotated
     assert "agree" in out and "repaired" in out
     report = json.loads((root / "meta" / "cyclemanip_annotation.json").read_text())["episodes"]
     assert [(e["marks"], e["detector"], e["used"]) for e in report] == [(1, 1, "marks"), (0, 1, "detector")]
+    assert not root.with_name("twin.annotating").exists() and not root.with_name("twin.old").exists()
     ds = load(root)
+    assert ds.meta.total_episodes == 2
     assert ds.features["action"]["shape"] == (14,) and "cycle.marks" not in ds.features["action"]["names"]
     assert ds.meta.stats["action"]["mean"].shape == (14,)
     assert float(ds.meta.stats["cycle.count"]["max"][0]) == 1.0
+    # end-effector poses by forward kinematics agree with the simulator's own (recorded at home: frame 0)
+    from gym_cyclemanip.workcell import EE_NAMES
+
+    assert ds.features["observation.ee_pose"]["names"] == list(EE_NAMES)
+    ee0 = per_episode(ds, "observation.ee_pose")[0][0]
+    assert ee0[2] == pytest.approx(0.75 + 0.25, abs=0.01) and ee0[10] == pytest.approx(1.0, abs=0.01)
     for counts, target, progress in zip(per_episode(ds, "cycle.count"), per_episode(ds, "cycle.target"),
                                         per_episode(ds, "cycle.progress")):
         counts = counts.reshape(-1)
         assert counts[0] == 0 and counts[-1] == 1 and set(np.diff(counts)) <= {0, 1}
         assert set(target.reshape(-1)) == {1}
         assert progress.reshape(-1)[0] == 0 and np.all(np.diff(progress.reshape(-1)) > 0)
-    # annotating again repairs in place (labels replaced, not duplicated) and keeps the episodes
+    # annotating an annotated dataset replaces its labels (here into a new folder, from the trajectory)
     again = run([BIN / "cyclemanip", "annotate", "--dataset", root, "--task", "bottle_shaking",
-                 "--source", "detector"]).stdout
-    assert "detector" in again and load(root).meta.total_episodes == 2
-    assert not root.with_name("annotated.annotating").exists() and not root.with_name("annotated.old").exists()
+                 "--source", "detector", "--output", tmp_path / "re"]).stdout
+    assert again.count("detector") >= 2
+    re_ds = load(tmp_path / "re")
+    assert re_ds.meta.total_episodes == 2 and list(re_ds.features).count("cycle.count") == 1
+    assert [c.reshape(-1)[-1] for c in per_episode(re_ds, "cycle.count")] == [1, 1]
 
 
 def test_annotate_errors_name_the_fix(recorded, tmp_path):
@@ -113,12 +135,9 @@ def test_annotate_errors_name_the_fix(recorded, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def trained(recorded, tmp_path_factory):
-    base = tmp_path_factory.mktemp("train")
-    root = base / "annotated"
-    shutil.copytree(recorded, root)
-    run([BIN / "cyclemanip", "annotate", "--dataset", root, "--task", "bottle_shaking"])
-    out = base / "run"
+def trained(annotated, tmp_path_factory):
+    root, _ = annotated
+    out = tmp_path_factory.mktemp("train") / "run"
     p = run([BIN / "lerobot-train", "--policy.type=diffusion", "--policy.down_dims=[32,64]",
              "--policy.horizon=8", "--policy.n_action_steps=4", "--policy.n_obs_steps=2",
              "--policy.drop_n_last_frames=3", "--policy.pretrained_backbone_weights=null",
@@ -147,6 +166,16 @@ def test_lerobot_rollout_runs_the_trained_policy_on_the_twin(trained, tmp_path):
     assert "deploy BiPiperSim connected" in log and "action_keys=14" in log
     commands = int(re.search(r"deploy BiPiperSim disconnected after (\d+) commands", log).group(1))
     assert commands >= 5  # the policy's actions (and the return to the start pose) reached the twin
+
+
+def test_lerobot_replay_of_a_recorded_episode_repeats_the_demonstration(recorded, tmp_path):
+    """The twin's episode 0 has the same layout in every session, so replaying episode 0's recorded
+    actions must make the evaluator count the same cycle again."""
+    p = run([BIN / "lerobot-replay", "--robot.type=bi_piper_sim", "--robot.id=replay",
+             "--robot.task=bottle_shaking", "--robot.target_cycles=1", "--robot.image_size=0",
+             "--dataset.repo_id=local/twin", f"--dataset.root={recorded}", "--dataset.episode=0",
+             "--dataset.fps=20", "--play_sounds=false"], cwd=tmp_path)
+    assert "replay BiPiperSim: scene episode 0: counted 1/1 cycles, success=True" in p.stdout + p.stderr
 
 
 def test_hardware_lost_mid_recording_keeps_the_saved_episodes(tmp_path):

@@ -18,7 +18,6 @@ from lerobot.utils.errors import DeviceNotConnectedError
 from lerobot_cyclemanip.robots.config_bi_piper_sim import BiPiperSimConfig
 from lerobot_cyclemanip.robots.piper_common import (
     CYCLE_MARKS,
-    SIDES,
     clamp_relative,
     joint_features,
     motor_names,
@@ -141,9 +140,13 @@ class BiPiperSim(Robot):
         raise RuntimeError(f"{self}: the expert could not plan {MAX_ATTEMPTS} layouts in a row ({why})")
 
     def _finish_episode(self) -> None:
+        """Keep (and log) the evaluator's verdict on the scene episode that ends now."""
         if self.env is not None and self.steps_in_episode:
-            self.cycle_reports.append(self.env.cycle_report().to_dict())
+            r = self.env.cycle_report().to_dict()
+            self.cycle_reports.append(r)
             self.steps_in_episode = 0
+            logger.info(f"{self}: scene episode {self.episode}: counted {r['counted_cycles']}/{r['target_cycles']} "
+                        f"cycles, success={r['success']}" + (f" ({r['failure']})" if r["failure"] else ""))
 
     @property
     def instruction(self) -> str:
@@ -198,5 +201,3 @@ def find_scene(robot_id: str | None) -> BiPiperSim:
                           "name one with --teleop.scene=<robot id>")
     return next(iter(SCENES.values()))
 
-
-__all__ = ["BiPiperSim", "SIDES", "find_scene"]

@@ -60,6 +60,7 @@ class PiperArm:
         while not all(sdk.GetArmEnableStatus()):
             if time.monotonic() > deadline:
                 self.sdk = None
+                atexit.unregister(self._atexit)
                 sdk.DisconnectPort()
                 raise TimeoutError(f"Piper on '{port}' did not report its motors enabled within "
                                    f"{self.s.enable_timeout_s} s: is the arm powered, and is '{port}' its CAN "

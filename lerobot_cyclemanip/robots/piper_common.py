@@ -18,7 +18,6 @@ import numpy as np
 
 JOINTS = tuple(f"joint_{i}" for i in range(1, 7))
 MOTORS = (*JOINTS, "gripper")
-SIDES = ("left", "right")
 
 # Piper joint limits in radians (AgileX datasheet: J1 +-154 deg, J2 0..195, J3 -175..0, J4 +-106, J5 +-75,
 # J6 +-100); gym_cyclemanip's action space uses the same numbers.
@@ -39,14 +38,6 @@ def motor_names(prefix: str = "") -> list[str]:
 
 def joint_features(prefix: str = "") -> dict[str, type]:
     return dict.fromkeys(motor_names(prefix), float)
-
-
-def clip_to_limits(q7: np.ndarray, gripper_max: float = GRIPPER_MAX_TRAVEL) -> np.ndarray:
-    """Clip [6 joints (rad), gripper travel (m)] to the Piper's joint limits."""
-    out = np.asarray(q7, dtype=float).copy()
-    out[:6] = np.clip(out[:6], JOINT_LOW, JOINT_HIGH)
-    out[6] = float(np.clip(out[6], 0.0, gripper_max))
-    return out
 
 
 def clamp_relative(goal: np.ndarray, present: np.ndarray, max_step: float | dict | None,
