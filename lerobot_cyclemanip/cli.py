@@ -10,6 +10,9 @@
     cyclemanip annotate --dataset DIR [--task T] [--source auto|marks|detector] [--output DIR]
                                              per-frame cycle labels for a recorded dataset
     cyclemanip mark-cycle [--port P]         press the cycle key of a running lerobot-record
+    cyclemanip deploy --policy.path=P --robot.type=R [--task T --duration_s S --fps F]
+                                             a trained policy in closed loop on a robot
+    cyclemanip eval LEROBOT-EVAL-FLAGS...    lerobot-eval plus Suc/Cyc and per-episode cycle reports
 """
 
 from __future__ import annotations
@@ -124,6 +127,12 @@ def _annotate(args) -> int:
     return 0
 
 
+def _deploy(args) -> int:
+    from lerobot_cyclemanip.deploy import main as deploy_main
+
+    return deploy_main(args.rest)
+
+
 def _mark_cycle(args) -> int:
     from lerobot_cyclemanip.teleoperators.cycle_key import send_mark
 
@@ -132,7 +141,8 @@ def _mark_cycle(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="cyclemanip", description="CycleManip for LeRobot")
+    p = argparse.ArgumentParser(prog="cyclemanip", description="CycleManip for LeRobot",
+                                epilog="cyclemanip eval takes lerobot-eval's flags: see `cyclemanip eval --help`")
     sub = p.add_subparsers(dest="command", required=True)
 
     g = sub.add_parser("generate", help="record expert demonstrations as a LeRobotDataset v3")
@@ -181,6 +191,12 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--output", help="write the annotated dataset here instead of replacing it")
     a.set_defaults(func=_annotate)
 
+    y = sub.add_parser("deploy", help="run a trained policy in closed loop on a robot (LeRobot-style flags: "
+                                      "--policy.path=... --robot.type=... --task=... --duration_s=... --fps=...)",
+                       prefix_chars="+")  # every --flag goes on to LeRobot's parser untouched
+    y.add_argument("rest", nargs="*")
+    y.set_defaults(func=_deploy)
+
     k = sub.add_parser("mark-cycle", help="press the cycle key of a lerobot-record running on this machine")
     k.add_argument("--port", type=int, default=50555)
     k.set_defaults(func=_mark_cycle)
@@ -188,6 +204,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["eval"]:  # lerobot-eval's own flags pass through untouched
+        from lerobot_cyclemanip.evaluate import run_eval
+
+        return run_eval(argv[1:])
     args = build_parser().parse_args(argv)
     return args.func(args)
 

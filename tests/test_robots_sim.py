@@ -168,6 +168,36 @@ def test_lerobot_rollout_runs_the_trained_policy_on_the_twin(trained, tmp_path):
     assert commands >= 5  # the policy's actions (and the return to the start pose) reached the twin
 
 
+def deploy(ckpt, cwd, *extra):
+    p = run([BIN / "cyclemanip", "deploy", f"--policy.path={ckpt}", "--policy.num_inference_steps=2",
+             "--robot.type=bi_piper_sim", "--robot.id=deploy", "--robot.task=bottle_shaking",
+             "--robot.target_cycles=1", "--robot.image_size=48", f"--task={TASK}", "--steps=6",
+             "--duration_s=300", "--fps=20", *extra], cwd=cwd)
+    return json.loads(p.stdout[p.stdout.index("{"):])
+
+
+def test_cyclemanip_deploy_runs_the_trained_policy_in_closed_loop(trained, tmp_path):
+    result = deploy(trained, tmp_path)
+    assert result["steps"] == 6
+    [report] = result["cycle_reports"]  # the twin's evaluator saw the policy's 6 actions
+    assert report["steps"] == 6 and report["target_cycles"] == 1
+
+
+def test_lerobot_train_cyclemanip_on_the_recording_and_deploy_it(annotated, tmp_path):
+    """The cyclemanip policy reads observation.ee_pose, which `cyclemanip annotate` adds to the recording
+    and `cyclemanip deploy` computes on the robot (forward kinematics)."""
+    root, _ = annotated
+    out = tmp_path / "run"
+    run([BIN / "lerobot-train", "--policy.type=cyclemanip", "--policy.preset=cpu",
+         "--policy.high_overhead_key=observation.images.head", "--policy.push_to_hub=false",
+         "--policy.device=cpu", "--dataset.repo_id=local/twin", f"--dataset.root={root}", f"--output_dir={out}",
+         "--steps=2", "--batch_size=4", "--num_workers=0", "--log_freq=1", "--save_freq=2"])
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    assert json.loads((ckpt / "config.json").read_text())["type"] == "cyclemanip"
+    result = deploy(ckpt, tmp_path)
+    assert result["steps"] == 6 and result["cycle_reports"][0]["steps"] == 6
+
+
 def test_lerobot_replay_of_a_recorded_episode_repeats_the_demonstration(recorded, tmp_path):
     """The twin's episode 0 has the same layout in every session, so replaying episode 0's recorded
     actions must make the evaluator count the same cycle again."""
