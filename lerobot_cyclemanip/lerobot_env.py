@@ -30,6 +30,8 @@ class CycleManipEnvConfig(EnvConfig):
     n_points: int = 1024  # points in the cloud
     episode_length: int | None = None  # None: the task's registered max_episode_steps
     render_mode: str = "rgb_array"
+    cycles: str | None = None  # e.g. "1-8": evaluation seed s commands N = 1 + s mod 8 (even coverage)
+    report_path: str | None = None  # append one JSON cycle report per evaluated episode here
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=lambda: {
         "action": "action",
@@ -50,6 +52,30 @@ class CycleManipEnvConfig(EnvConfig):
                                                          shape=(self.image_size, self.image_size, 3))
         if self.obs_type in ("point_cloud", "all"):
             self.features["point_cloud"] = PolicyFeature(type=FeatureType.STATE, shape=(self.n_points, 6))
+
+    def create_envs(self, n_envs: int, use_async_envs: bool = False):
+        """LeRobot's default vector env, each env wrapped in `CycleEvalRecorder` (counts spread over seeds,
+        per-episode cycle reports), since LeRobot's rollout keeps neither."""
+        import gymnasium as gym
+        from gymnasium.vector import AutoresetMode
+
+        from gym_cyclemanip.wrappers import CycleEvalRecorder
+        from lerobot_cyclemanip.generate import parse_cycles
+
+        cycles = parse_cycles(self.cycles) if self.cycles else None
+        gym_id, kwargs, report_path = self.gym_id, self.gym_kwargs, self.report_path
+
+        def make_one():
+            import gym_cyclemanip  # noqa: F401  (registers the ids inside async workers)
+
+            return CycleEvalRecorder(gym.make(gym_id, disable_env_checker=True, **kwargs), report_path, cycles)
+
+        if use_async_envs and n_envs > 1:
+            vec = gym.vector.AsyncVectorEnv([make_one] * n_envs, autoreset_mode=AutoresetMode.SAME_STEP,
+                                            context="forkserver")
+        else:
+            vec = gym.vector.SyncVectorEnv([make_one] * n_envs, autoreset_mode=AutoresetMode.SAME_STEP)
+        return {self.type: {0: vec}}
 
     @property
     def gym_kwargs(self) -> dict:

@@ -183,6 +183,16 @@ def test_lerobot_train_with_workers_resume_then_lerobot_eval(dataset, tmp_path):
         "--eval.batch_size=2", "--eval.use_async_envs=true", "--policy.device=cpu", f"--output_dir={ev}")
     info = json.loads((ev / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 2
+    # the same through `cyclemanip eval`: lerobot-eval's flags, plus the cycle metrics it cannot report
+    cm = tmp_path / "cm_eval"
+    run(BIN / "cyclemanip", "eval", f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
+        "--env.task=BottleShaking-v0", "--env.obs_type=point_cloud", "--env.image_size=64", "--env.n_points=256",
+        "--env.episode_length=20", "--eval.n_episodes=3", "--eval.batch_size=2", "--eval.use_async_envs=true",
+        "--policy.device=cpu", f"--output_dir={cm}")
+    metrics = json.loads((cm / "cycle_metrics.json").read_text())
+    assert metrics["overall"]["episodes"] == 3 and metrics["seeds"] == [1000, 1001, 1002]
+    assert sorted(metrics["per_n"]) == ["1", "2", "3"]  # N = 1 + seed mod 8
+    assert metrics["lerobot_pc_success"] == 100.0 * metrics["overall"]["success_rate"] / 100.0
 
 
 def test_checkpoint_loads_back_and_reproduces_actions(dataset, tmp_path):
