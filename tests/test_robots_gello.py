@@ -103,7 +103,7 @@ def test_lerobot_calibrate_then_gello_reads_piper_joints_and_the_cycle_key(tmp_p
             assert a["gripper.pos"] == pytest.approx(0.0, abs=1e-6)  # squeezed: closed
             assert a["cycle.marks"] == 0
             send_mark(port)
-            send_mark(port)
+            subprocess.run([str(BIN / "cyclemanip"), "mark-cycle", "--port", str(port)], check=True, timeout=60)
             deadline = time.monotonic() + 2
             while gello.get_action()["cycle.marks"] < 2 and time.monotonic() < deadline:
                 time.sleep(0.01)
