@@ -3,10 +3,11 @@ and cuts the carrot N times, moving along it between cuts; then the knife goes b
 carrot is let go and both arms withdraw.
 
 Which arm cuts is drawn from the seed (its knife lies on its side of the table); the other arm grips the
-carrot's far end on the board. One cycle = one cut: the blade, held across the carrot, comes down onto
-it and rises again; the expert starts near the carrot's tip and moves CUT_STEP toward the holding hand
-after each cut, as one slices a carrot. A rigid simulated carrot cannot be severed, so a cut is the
-blade pressing onto it from above.
+carrot's far end on the board (fixed to the table). One cycle = one cut: the blade, held across the
+carrot, comes down onto it and rises again; the expert starts near the carrot's tip and moves CUT_STEP
+toward the holding hand after each cut, as one slices a carrot. A rigid simulated carrot cannot be
+severed, so a cut is the blade pressing onto it from above. Moving along the carrot is the expert's
+style, not a success criterion: the count is what is checked.
 
 Counted from contacts only: the blade touching the carrot, sampled every physics substep while the
 blade is within reach, through a hysteresis state machine (onset after 2 substeps in contact, release
@@ -29,6 +30,7 @@ from gym_cyclemanip.scene import SUBSTEPS, TABLE_Z
 from gym_cyclemanip.tasks.base import CyclicTask
 from gym_cyclemanip.tasks.knife import (
     GRASP_ABOVE_CENTRE,
+    KNIFE_Y_RANGE,
     KnifeShape,
     StrokeCounter,
     add_knife,
@@ -37,7 +39,7 @@ from gym_cyclemanip.tasks.knife import (
     place_knife,
 )
 
-BOARD_HALF = (0.15, 0.08, 0.01)
+BOARD_HALF = (0.15, 0.06, 0.01)
 CUT_LIFT = 0.05  # the blade's edge rises this far above the carrot between cuts
 CUT_PRESS = 0.004
 CUT_STEP = 0.01  # the knife moves this far along the carrot between cuts
@@ -88,11 +90,11 @@ class CarrotCutting(CyclicTask):
         self.carrot_radius = float(rng.uniform(0.014, 0.018))
         self.carrot_half = float(rng.uniform(0.075, 0.09))  # half length of the capsule's straight part
         self.carrot_mass = float(rng.uniform(0.06, 0.1))
-        self.carrot_xy = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.05, -0.02)])
+        self.carrot_xy = np.array([rng.uniform(-0.03, 0.03), rng.uniform(-0.04, -0.01)])
         self.carrot_yaw = float(rng.uniform(-0.1, 0.1))  # of its axis from world x
         self.board_xy = self.carrot_xy + [rng.uniform(-0.02, 0.02), rng.uniform(-0.01, 0.01)]
-        self.knife_xy = np.array([self.tip_dir * 0.30 + rng.uniform(-0.02, 0.02), rng.uniform(-0.19, -0.16)])
-        # Blade toward the centre line, its tip turned (if at all) away from the board.
+        self.knife_xy = np.array([self.tip_dir * 0.30 + rng.uniform(-0.02, 0.02), rng.uniform(*KNIFE_Y_RANGE)])
+        # Blade toward the centre line, its tip turned (if at all) away from the board (>= 3 cm behind).
         self.knife_yaw = (np.pi if self.side == "right" else 0.0) + self.tip_dir * float(rng.uniform(0.0, 0.15))
 
     @property
@@ -101,11 +103,12 @@ class CarrotCutting(CyclicTask):
         return self.tip_dir * np.array([np.cos(self.carrot_yaw), np.sin(self.carrot_yaw)])
 
     def add_objects(self, spec: mujoco.MjSpec) -> None:
-        board = spec.worldbody.add_body(name="board", pos=[0, 0, 1])
-        board.add_freejoint(name="board_free")
-        board.add_geom(name="board_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(BOARD_HALF), mass=1.0,
-                       rgba=[0.72, 0.55, 0.35, 1], friction=[1.0, 0.005, 0.0001], condim=4,
-                       contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+        # The board is fixed to the table (as on a non-slip mat); a static geom adds no board/table
+        # contacts to the physics (the speed target).
+        spec.worldbody.add_geom(name="board_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(BOARD_HALF),
+                                pos=[*self.board_xy, TABLE_Z + BOARD_HALF[2]], rgba=[0.72, 0.55, 0.35, 1],
+                                friction=[1.0, 0.005, 0.0001], condim=4, contype=WORLD_CONTYPE,
+                                conaffinity=WORLD_CONAFFINITY)
         carrot = spec.worldbody.add_body(name="carrot", pos=[0, 0, 1])
         carrot.add_freejoint(name="carrot_free")
         # Capsule along the body's z axis; placed lying along the carrot axis.
@@ -122,9 +125,6 @@ class CarrotCutting(CyclicTask):
 
     def place_objects(self) -> None:
         m, d = self.wc.model, self.wc.data
-        adr = m.jnt_qposadr[m.joint("board_free").id]
-        d.qpos[adr:adr + 3] = [*self.board_xy, TABLE_Z + BOARD_HALF[2]]
-        d.qpos[adr + 3:adr + 7] = [1, 0, 0, 0]
         adr = m.jnt_qposadr[m.joint("carrot_free").id]
         d.qpos[adr:adr + 3] = [*self.carrot_xy, self.board_top + self.carrot_radius]
         # Capsule z -> world (cos yaw, sin yaw, 0): a quarter turn about y, then the yaw about z.
@@ -136,34 +136,29 @@ class CarrotCutting(CyclicTask):
         place_knife(m, d, "knife", self.knife_xy, self.knife_yaw, self.knife_shape)
         self.carrot_geom = m.geom("carrot_geom").id
         self.counter = StrokeCounter(self.wc, m.geom("knife_blade").id, self.knife_shape.blade_half,
-                                     self.carrot_geom, self.carrot_top)
-        self._substep = 0
-        self._skip = False
+                                     self.carrot_geom, self.carrot_aabb)
+
+    def carrot_aabb(self) -> tuple[np.ndarray, np.ndarray]:
+        """The carrot's world bounding box: the capsule's axis extent plus its radius on every axis."""
+        d = self.wc.data
+        axis = d.geom_xmat[self.carrot_geom].reshape(3, 3)[:, 2]
+        return d.geom_xpos[self.carrot_geom].copy(), np.abs(axis) * self.carrot_half + self.carrot_radius
 
     def carrot_top(self) -> float:
-        """The carrot's highest point: its centre plus the radius and the axis' vertical extent."""
-        d = self.wc.data
-        return float(d.geom_xpos[self.carrot_geom][2] + self.carrot_radius
-                     + abs(d.geom_xmat[self.carrot_geom][8]) * self.carrot_half)
+        centre, half = self.carrot_aabb()
+        return float(centre[2] + half[2])
 
     # ---- detector ----------------------------------------------------------------------------
     def substep_hook(self):
-        if not self.counter.near():
-            self._skip = True  # the blade cannot reach the carrot in the coming 50 ms
-            return None
-        self._skip = False
-        return self._on_substep
+        # The blade cannot reach the carrot in the coming 50 ms: the substeps run inside MuJoCo.
+        return self._on_substep if self.counter.begin_control_step() else None
 
-    def _on_substep(self, _i: int) -> None:
-        self._substep += 1
+    def _on_substep(self, i: int) -> None:
         # Both holds are sampled once per control step by the monitors; a cut's contact lasts many substeps.
-        self.counter.substep(self._substep, allowed=self.held and self.extra_monitors[0].held)
+        self.counter.substep(self.step_count * SUBSTEPS + i + 1, allowed=self.held and self.extra_monitors[0].held)
 
     def detector_control_step(self, step: int) -> None:
-        if self._skip:
-            self.counter.idle(SUBSTEPS)
-            self._substep += SUBSTEPS
-        self.counter.end_control_step()
+        self.counter.end_control_step(SUBSTEPS)
 
     @property
     def cycle_steps(self) -> list[int]:

@@ -1,8 +1,9 @@
 """Dual-knife chopping: each arm picks up the knife on its side, the two knives chop a board in turns,
 N down-strokes in total, then both knives go back on their stands and the arms withdraw.
 
-One cycle = one down-stroke of either knife onto the board. The expert starts with the arm drawn from
-the seed and then alternates: one knife rises while the other comes down, as in the reference.
+One cycle = one down-stroke of either knife onto the board (fixed to the table). The expert starts with
+the arm drawn from the seed and then alternates: one knife rises while the other comes down, as in the
+reference. Alternation is the expert's style, not a success criterion: the count is the total.
 
 Counted per knife from contacts only, then summed: the blade touching the board, sampled every physics
 substep while the blade is within reach of the board, through a hysteresis state machine (onset after
@@ -25,11 +26,12 @@ from gym_cyclemanip.scene import ARMS, SUBSTEPS, TABLE_Z
 from gym_cyclemanip.tasks.base import CyclicTask
 from gym_cyclemanip.tasks.knife import (
     GRASP_ABOVE_CENTRE,
+    KNIFE_Y_RANGE,
     KnifeShape,
     StrokeCounter,
     add_knife,
     add_stand,
-    box_high_z,
+    box_aabb,
     knife_axis,
     place_knife,
 )
@@ -74,19 +76,20 @@ class DualKnifeChopping(CyclicTask):
         for side in ARMS:
             sign = 1.0 if side == "left" else -1.0  # toward the centre
             # Each knife lies in front of its arm, blade pointing to the centre line, its tip turned
-            # (if at all) away from the board, which starts >= 5 cm behind the knives.
-            self.knife_xy[side] = np.array([-sign * 0.30 + rng.uniform(-0.02, 0.02), rng.uniform(-0.18, -0.15)])
+            # (if at all) away from the board, which starts >= 4 cm behind the knives.
+            self.knife_xy[side] = np.array([-sign * 0.30 + rng.uniform(-0.02, 0.02), rng.uniform(*KNIFE_Y_RANGE)])
             self.knife_yaw[side] = (0.0 if side == "left" else np.pi) - sign * float(rng.uniform(0.0, 0.15))
             # The grasp point (tcp) when chopping; the blade then lies over the board's own half.
             self.chop_xy[side] = np.array([self.board_xy[0] - sign * rng.uniform(0.21, 0.23),
                                            self.board_xy[1] + rng.uniform(-0.02, 0.02)])
 
     def add_objects(self, spec: mujoco.MjSpec) -> None:
-        board = spec.worldbody.add_body(name="board", pos=[0, 0, 1])
-        board.add_freejoint(name="board_free")
-        board.add_geom(name="board_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(self.board_half), mass=1.0,
-                       rgba=[0.72, 0.55, 0.35, 1], friction=[1.0, 0.005, 0.0001], condim=4,
-                       contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+        # The board is fixed to the table (as on a non-slip mat): strokes cannot shove it, and a static
+        # geom adds no board/table contacts to the physics (the speed target).
+        spec.worldbody.add_geom(name="board_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(self.board_half),
+                                pos=[*self.board_xy, TABLE_Z + BOARD_HALF_Z], rgba=[0.72, 0.55, 0.35, 1],
+                                friction=[1.0, 0.005, 0.0001], condim=4, contype=WORLD_CONTYPE,
+                                conaffinity=WORLD_CONAFFINITY)
         for side in ARMS:
             shape = self.shapes[side]
             add_knife(spec, f"knife_{side}", shape)
@@ -94,21 +97,16 @@ class DualKnifeChopping(CyclicTask):
 
     def place_objects(self) -> None:
         m, d = self.wc.model, self.wc.data
-        adr = m.jnt_qposadr[m.joint("board_free").id]
-        d.qpos[adr:adr + 3] = [*self.board_xy, TABLE_Z + BOARD_HALF_Z]
-        d.qpos[adr + 3:adr + 7] = [1, 0, 0, 0]
         for side in ARMS:
             place_knife(m, d, f"knife_{side}", self.knife_xy[side], self.knife_yaw[side], self.shapes[side])
         self.board_geom = m.geom("board_geom").id
         self.knife_ids = {side: m.body(f"knife_{side}").id for side in ARMS}
 
-        def board_top() -> float:
-            return box_high_z(self.wc.data, self.board_geom, self.board_half)
+        def board_aabb() -> tuple[np.ndarray, np.ndarray]:
+            return box_aabb(self.wc.data, self.board_geom, self.board_half)
 
         self.counters = {side: StrokeCounter(self.wc, m.geom(f"knife_{side}_blade").id, self.shapes[side].blade_half,
-                                             self.board_geom, board_top) for side in ARMS}
-        self._substep = 0
-        self._skip = False
+                                             self.board_geom, board_aabb, target_static=True) for side in ARMS}
 
     # ---- detector ----------------------------------------------------------------------------
     def _knife_held(self, side: str) -> bool:
@@ -116,24 +114,18 @@ class DualKnifeChopping(CyclicTask):
         return self.held if side == "left" else self.extra_monitors[0].held
 
     def substep_hook(self):
-        if not any(c.near() for c in self.counters.values()):
-            self._skip = True  # neither blade can reach the board in the coming 50 ms
-            return None
-        self._skip = False
-        return self._on_substep
+        near = [c.begin_control_step() for c in self.counters.values()]
+        # Neither blade can reach the board in the coming 50 ms: the substeps run inside MuJoCo.
+        return self._on_substep if any(near) else None
 
-    def _on_substep(self, _i: int) -> None:
-        self._substep += 1
+    def _on_substep(self, i: int) -> None:
+        index = self.step_count * SUBSTEPS + i + 1  # substeps since the start, this one included
         for side, counter in self.counters.items():
-            counter.substep(self._substep, allowed=self._knife_held(side))
+            counter.substep(index, allowed=self._knife_held(side))
 
     def detector_control_step(self, step: int) -> None:
         for counter in self.counters.values():
-            if self._skip:
-                counter.idle(SUBSTEPS)
-            counter.end_control_step()
-        if self._skip:
-            self._substep += SUBSTEPS
+            counter.end_control_step(SUBSTEPS)
 
     @property
     def cycle_steps(self) -> list[int]:
@@ -141,7 +133,8 @@ class DualKnifeChopping(CyclicTask):
         return [(s - 1) // SUBSTEPS + 1 for s in onsets]
 
     def extra_details(self) -> dict:
-        return {f"strokes_{side}": len(c.onsets) for side, c in self.counters.items()}
+        return {"arm": "both", "first_arm": self.side,
+                **{f"strokes_{side}": len(c.onsets) for side, c in self.counters.items()}}
 
     def object_is_placed(self) -> tuple[bool, str]:
         d = self.wc.data

@@ -3,8 +3,12 @@ stand it rests on, where to grasp it, and a per-knife stroke counter on blade co
 
 Knife body frame: origin at the handle's centre, +x along the knife toward the tip, +z up when the knife
 stands as it rests (blade vertical, edge down). The blade's spine is flush with the handle's top and its
-edge hangs BLADE_DROP below the handle's bottom, so at rest the handle lies on a static stand of exactly
-that height while the edge just touches the table: two supports, so the knife can neither roll nor tip.
+edge hangs `blade_drop` below the handle's bottom. At rest the handle lies flat on a static stand of
+exactly that height while the edge touches the table: the flat handle face keeps the knife from rolling
+and the two supports keep it from tipping. The stand ends STAND_GAP short of the blade, so a knife put
+back a little off (it slips a few mm along the grasp over many strokes) still lands its handle on the
+stand, not its blade (a first version, with a 2 mm gap and the edge hanging free above the table, put
+the blade on the stand and the knife fell over in 2 of 200 carrot-cutting episodes).
 
 Grasp: top-down on the handle, fingers closing across it, between the handle's centre and the blade
 (near the centre of mass, so a strike's torque about the finger axis stays small; the hammer's recipe,
@@ -27,12 +31,18 @@ from gym_cyclemanip.scene import TABLE_Z
 HANDLE_HALF = 0.011  # half width and half height of the square handle
 BLADE_HALF_THICK = 0.002
 GRASP_ABOVE_CENTRE = 0.022
-STAND_HALF = (0.035, 0.012)  # along and across the handle
+STAND_BACK = 0.03  # the stand runs from this far behind the handle's centre to STAND_GAP short of the blade
+STAND_GAP = 0.012
+STAND_HALF_WIDTH = 0.012
 # Contact counting (per physics substep, notes A.3): onset after 2 substeps in contact, release after
 # 15 without; the blade must rise REARM_HEIGHT above where it touched before the next stroke counts, so
 # a blade resting and trembling on the target counts once.
 ON_STEPS, OFF_STEPS, REARM_HEIGHT = 2, 15, 0.01
 NEAR_MARGIN = 0.02  # within this of the target, contacts are sampled every substep
+# Knife stands lie at y in this range. The palm reaches 5 cm to each side of the tcp along the finger
+# axis (~world y for a knife along x), and the pedestals' front faces are at y = -0.24: at y = -0.19 the
+# palm hit the pedestal while grasping and the arm missed the stand by 1.5 cm (1 of 200 episodes).
+KNIFE_Y_RANGE = (-0.165, -0.14)
 
 
 @dataclass(frozen=True)
@@ -81,23 +91,29 @@ class KnifeShape:
 
 
 def add_knife(spec: mujoco.MjSpec, name: str, shape: KnifeShape) -> None:
-    """A free knife body `name` with geoms `<name>_handle` and `<name>_blade`."""
+    """A free knife body `name` with geoms `<name>_handle` and `<name>_blade`.
+
+    condim 3: the grasp's torsional friction comes from the pads (condim 6, the pair's maximum applies);
+    resting and striking contacts need none, and fewer constraint rows keep the physics fast."""
     body = spec.worldbody.add_body(name=name, pos=[0, 0, 1])
     body.add_freejoint(name=f"{name}_free")
     body.add_geom(name=f"{name}_handle", type=mujoco.mjtGeom.mjGEOM_BOX,
                   size=[shape.handle_half_len, HANDLE_HALF, HANDLE_HALF], mass=shape.handle_mass,
-                  rgba=[0.2, 0.15, 0.12, 1], friction=[1.5, 0.02, 0.001], condim=4,
+                  rgba=[0.2, 0.15, 0.12, 1], friction=[1.5, 0.02, 0.001], condim=3,
                   contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
     body.add_geom(name=f"{name}_blade", type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(shape.blade_centre),
                   size=list(shape.blade_half), mass=shape.blade_mass, rgba=[0.78, 0.8, 0.83, 1],
-                  friction=[0.6, 0.005, 0.0001], condim=4, contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+                  friction=[0.6, 0.005, 0.0001], condim=3, contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
 
 
 def add_stand(spec: mujoco.MjSpec, name: str, xy, yaw: float, shape: KnifeShape) -> None:
-    """A static block under the knife's handle, as high as the blade hangs below the handle."""
+    """A static block under the knife's handle (xy = the handle's centre), as high as the blade hangs below
+    the handle, reaching from STAND_BACK behind the centre to STAND_GAP short of the blade."""
     h = shape.blade_drop / 2
-    spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=[*xy, TABLE_Z + h],
-                            quat=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)], size=[*STAND_HALF, h],
+    back, front = -STAND_BACK, shape.handle_half_len - STAND_GAP
+    centre = np.asarray(xy) + (back + front) / 2 * knife_axis(yaw)
+    spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=[*centre, TABLE_Z + h],
+                            quat=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)], size=[(front - back) / 2, STAND_HALF_WIDTH, h],
                             rgba=[0.1, 0.1, 0.1, 1], contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
 
 
@@ -111,50 +127,79 @@ def knife_axis(yaw: float) -> np.ndarray:
     return np.array([np.cos(yaw), np.sin(yaw)])
 
 
-def box_low_z(data: mujoco.MjData, geom: int, half) -> float:
-    """Lowest point of a box geom (its extent along z is sum_i |R[2, i]| * half_i)."""
-    return float(data.geom_xpos[geom][2] - np.abs(data.geom_xmat[geom][6:9]) @ np.asarray(half))
-
-
-def box_high_z(data: mujoco.MjData, geom: int, half) -> float:
-    return float(data.geom_xpos[geom][2] + np.abs(data.geom_xmat[geom][6:9]) @ np.asarray(half))
+def box_aabb(data: mujoco.MjData, geom: int, half) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned bounding box of a box geom: its centre and half extents (|R| @ half)."""
+    return data.geom_xpos[geom].copy(), np.abs(data.geom_xmat[geom].reshape(3, 3)) @ np.asarray(half)
 
 
 class StrokeCounter:
     """Counts one held knife's strokes on a target geom: blade/target contact onsets with hysteresis,
     sampled every physics substep while the blade is near the target, re-armed only after the blade rose
-    REARM_HEIGHT (the knife-height cross-check), and only while the knife is held."""
+    REARM_HEIGHT (the knife-height cross-check), and only while the knife is held.
 
-    def __init__(self, wc, blade_geom: int, blade_half, target_geom: int, target_top: Callable[[], float]):
-        """`target_top()` gives the target's highest point now (world z); it may move."""
+    Per control step: `begin_control_step()` (before the physics: is the blade near the target?), then
+    `substep()` after every physics substep if the task runs them, then `end_control_step()`. "Near" is a
+    test of world bounding boxes with a margin for the blade's speed (a knife resting on its stand has its
+    edge below the target's top, but far from it horizontally); while the blade is not near, its substeps
+    are accounted as contact-free in one go. Inside a near step only the blade's height is checked per
+    substep (in plain floats: this runs 25 times per control step), and the contact query only when the
+    blade is as low as the target's top."""
+
+    def __init__(self, wc, blade_geom: int, blade_half, target_geom: int,
+                 target_aabb: Callable[[], tuple[np.ndarray, np.ndarray]], target_static: bool = False):
+        """`target_aabb()` gives the target's world bounding box now (centre, half extents); with
+        `target_static` it is read once, at the first control step (a geom fixed to the world; its pose is
+        known only after the model's first forward pass)."""
         self.wc = wc
         self.blade_geom, self.blade_half = blade_geom, np.asarray(blade_half)
-        self.target_geom, self.target_top = target_geom, target_top
+        self._half = [float(v) for v in blade_half]
+        self.target_geom, self.target_aabb = target_geom, target_aabb
+        self._static = target_static
+        self._static_box: tuple[np.ndarray, np.ndarray] | None = None
         self.counter = ContactOnsetCounter(on_steps=ON_STEPS, off_steps=OFF_STEPS, rearm_height=REARM_HEIGHT)
-        self._last_low: float | None = None
-        self.contact_substeps = 0  # substeps with the blade touching the target (for the details)
+        self._last_centre: np.ndarray | None = None
+        self.active = False
+        self._top = 0.0
+        self.contact_substeps = 0  # substeps with the blade touching the target (for tests and details)
 
     @property
     def onsets(self) -> list[int]:
         return self.counter.onsets
 
-    def blade_low(self) -> float:
-        return box_low_z(self.wc.data, self.blade_geom, self.blade_half)
+    def _target_box(self) -> tuple[np.ndarray, np.ndarray]:
+        if not self._static:
+            return self.target_aabb()
+        if self._static_box is None:
+            self._static_box = self.target_aabb()
+        return self._static_box
 
-    def near(self) -> bool:
+    def blade_low(self) -> float:
+        d, g, h = self.wc.data, self.blade_geom, self._half
+        r = d.geom_xmat[g].tolist()
+        return float(d.geom_xpos[g][2]) - (abs(r[6]) * h[0] + abs(r[7]) * h[1] + abs(r[8]) * h[2])
+
+    def begin_control_step(self) -> bool:
         """Could the blade reach the target within the coming control step (at 3x its last speed)?"""
-        low = self.blade_low()
-        travel = 0.0 if self._last_low is None else abs(low - self._last_low)
-        return low <= self.target_top() + NEAR_MARGIN + 3 * travel
+        centre, half = box_aabb(self.wc.data, self.blade_geom, self.blade_half)
+        travel = 0.0 if self._last_centre is None else float(np.linalg.norm(centre - self._last_centre))
+        t_centre, t_half = self._target_box()
+        self.active = bool(np.all(np.abs(centre - t_centre) <= half + t_half + NEAR_MARGIN + 3 * travel))
+        if self.active:
+            self._top = float(t_centre[2] + t_half[2])
+        return self.active
 
     def substep(self, time_index: int, allowed: bool) -> None:
+        if not self.active:
+            return
+        if not self._static:  # a moving target: its top now
+            t_centre, t_half = self.target_aabb()
+            self._top = float(t_centre[2] + t_half[2])
         low = self.blade_low()
-        touching = (low <= self.target_top() and self.wc.touching_pair(self.blade_geom, self.target_geom))
+        touching = low <= self._top and self.wc.touching_pair(self.blade_geom, self.target_geom)
         self.contact_substeps += touching
         self.counter.update(touching, time_index, height=low, allowed=allowed)
 
-    def idle(self, n: int) -> None:
-        self.counter.idle(n, height=self.blade_low())
-
-    def end_control_step(self) -> None:
-        self._last_low = self.blade_low()
+    def end_control_step(self, substeps: int) -> None:
+        if not self.active:
+            self.counter.idle(substeps, height=self.blade_low())
+        self._last_centre = self.wc.data.geom_xpos[self.blade_geom].copy()

@@ -130,6 +130,9 @@ class RollerRolling(CyclicTask):
     def cycle_steps(self) -> list[int]:
         return [self._sample_steps[p] for p in self._peaks]
 
+    def extra_details(self) -> dict:
+        return {"arm": "both"}
+
     def object_is_placed(self) -> tuple[bool, str]:
         axis = self.wc.data.xmat[self.object_id].reshape(3, 3)[:, 0]
         if abs(axis[2]) > np.sin(MAX_TILT_FLAT):
