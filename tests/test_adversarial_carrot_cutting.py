@@ -160,3 +160,17 @@ def test_standing_still_counts_nothing():
     env, t, wps = setup(0)
     report = play(env, [Segment(home_joint_vector(), 200, "still")])
     assert report.counted_cycles == 0 and not report.end_condition_met and not report.success
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_the_holder_never_letting_go_is_not_the_end(seed):
+    """N good cuts and the knife put back, but the holder keeps gripping the carrot."""
+    env, t, wps = setup(seed)
+    segs = t.expert_segments(wps, N)
+    segs = segs[:next(i for i, s in enumerate(segs) if s.label == "release")]
+    knife_released = t.arms_target(*[(wps[s]["place"], GRIPPER_MAX if s == t.side else CLOSED)
+                                     for s in ("left", "right")])
+    report = play(env, segs + [Segment(knife_released, 8, "release knife only")], extra_hold=40)
+    assert report.counted_cycles == N
+    assert not report.end_condition_met and not report.success
+    assert report.failure == "end condition not met: the carrot is still held"

@@ -156,3 +156,19 @@ def test_standing_still_counts_nothing():
     env, t, wps = setup(0)
     report = play(env, [Segment(home_joint_vector(), 200, "still")])
     assert report.counted_cycles == 0 and not report.end_condition_met and not report.success
+
+
+@pytest.mark.parametrize("withdrawn", ["left", "right"])
+def test_one_gripper_left_by_the_pin_is_not_the_end(withdrawn):
+    """N good rolls and a release, but only one arm goes home: the other hovers open at the handle."""
+    env, t, wps = setup(0)
+    stays = "right" if withdrawn == "left" else "left"
+    segs = t.expert_segments(wps, N)
+    segs = segs[:next(i for i, s in enumerate(segs) if s.label == "withdraw")]
+    open_at_handle = (wps[stays]["grasp"], GRIPPER_MAX)
+    home = (home_joint_vector()[:6], GRIPPER_MAX)
+    target = t.arms_target(*((home, open_at_handle) if withdrawn == "left" else (open_at_handle, home)))
+    report = play(env, segs + [Segment(target, 30, "one arm home")], extra_hold=40)
+    assert report.counted_cycles == N
+    assert not report.end_condition_met and not report.success
+    assert report.failure == f"end condition not met: the {stays} gripper has not withdrawn from the objects"
