@@ -64,7 +64,7 @@ def cuts(t, wps, n, fraction=1.0, holder_grip=CLOSED):
 def test_one_extra_cut_is_counted_and_fails(seed):
     env, t, wps = setup(seed)
     report = play(env, t.expert_segments(wps, N + 1))
-    assert report.counted_cycles == N + 1
+    assert report.counted_cycles == N + 1 == report.details["height_dips"]
     assert report.end_condition_met and not report.success
     assert report.failure == f"counted {N + 1} cycles, commanded {N}"
 
@@ -86,6 +86,7 @@ def test_cuts_that_stop_short_of_the_carrot_count_zero(seed):
     env, t, wps = setup(seed)
     report = play(env, before_cuts(t, wps) + cuts(t, wps, N, fraction=0.6) + after_cuts(t, wps))
     assert report.counted_cycles == 0
+    assert report.details["height_dips"] == N  # the knife moved as if cutting, but touched nothing
     assert report.end_condition_met and not report.success
     assert report.failure == f"counted 0 cycles, commanded {N}"
 
@@ -105,7 +106,7 @@ def test_sawing_and_trembling_on_the_carrot_count_once(seed):
     segs += [Segment(pose(t, wps, down + rng.normal(0, 0.003, 6)), 1, "tremor") for _ in range(40)]
     segs += [Segment(pose(t, wps, "up0"), 7, "up")] + after_cuts(t, wps)
     report = play(env, segs)
-    assert report.counted_cycles == 1
+    assert report.counted_cycles == 1 == report.details["height_dips"]
     assert report.end_condition_met and not report.success
 
 
