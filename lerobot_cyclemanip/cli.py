@@ -13,6 +13,8 @@
     cyclemanip deploy --policy.path=P --robot.type=R [--task T --duration_s S --fps F]
                                              a trained policy in closed loop on a robot
     cyclemanip eval LEROBOT-EVAL-FLAGS...    lerobot-eval plus Suc/Cyc and per-episode cycle reports
+    cyclemanip bench --tasks T1,T2 --methods M1,M2 --preset smoke|cpu|paper --out DIR
+                                             CycleManip vs LeRobot's policies: results, plots, efficiency
 """
 
 from __future__ import annotations
@@ -140,6 +142,20 @@ def _mark_cycle(args) -> int:
     return 0
 
 
+def _bench_methods() -> tuple[str, ...]:
+    from lerobot_cyclemanip.bench import METHODS
+
+    return METHODS
+
+
+def _bench(args) -> int:
+    from lerobot_cyclemanip.bench import run_bench
+
+    split = lambda text: [x.strip() for x in text.split(",") if x.strip()]  # noqa: E731
+    run_bench(split(args.tasks), split(args.methods), args.preset, Path(args.out), args.device)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cyclemanip", description="CycleManip for LeRobot",
                                 epilog="cyclemanip eval takes lerobot-eval's flags: see `cyclemanip eval --help`")
@@ -196,6 +212,14 @@ def build_parser() -> argparse.ArgumentParser:
                        prefix_chars="+")  # every --flag goes on to LeRobot's parser untouched
     y.add_argument("rest", nargs="*")
     y.set_defaults(func=_deploy)
+
+    b = sub.add_parser("bench", help="train and evaluate CycleManip and LeRobot's policies side by side")
+    b.add_argument("--tasks", default="bottle_shaking,block_hammering", help="comma-separated task names")
+    b.add_argument("--methods", default=",".join(_bench_methods()), help="comma-separated methods")
+    b.add_argument("--preset", default="cpu", help="smoke | cpu | paper")
+    b.add_argument("--out", required=True, help="results folder; rerunning with it resumes")
+    b.add_argument("--device", default="cpu", help="torch device for training and evaluation")
+    b.set_defaults(func=_bench)
 
     k = sub.add_parser("mark-cycle", help="press the cycle key of a lerobot-record running on this machine")
     k.add_argument("--port", type=int, default=50555)

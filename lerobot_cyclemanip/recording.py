@@ -88,8 +88,9 @@ def record_expert_episode(env: gym.Env, index: int, target_cycles: int, base_see
             continue
         frames = {k: np.stack(v) for k, v in rows.items()}
         length = len(frames["action"])
-        frames["cycle.target"] = np.full((length, 1), target_cycles, np.int64)
+        target = base.target_cycles  # the env may fix the count (MorseTapping: always 9, SOS)
+        frames["cycle.target"] = np.full((length, 1), target, np.int64)
         frames["cycle.progress"] = (np.arange(length, dtype=np.float32) / length)[:, None]
-        return RecordedEpisode(index, seed, target_cycles, base.task_description, frames, report, skipped)
+        return RecordedEpisode(index, seed, target, base.task_description, frames, report, skipped)
     raise RuntimeError(f"episode {index} (N={target_cycles}): the expert failed {max_attempts} seeds in a row; "
                        f"last reason: {skipped[-1]['reason']}")

@@ -58,16 +58,18 @@ def test_same_seed_same_episode(task):
 def test_commanded_count_and_instruction(task):
     env = make(task)
     seen = set()
+    fixed = TASKS[task].fixed_cycles  # MorseTapping: always 9 (SOS)
     for n in range(1, 9):
         _, info = env.reset(seed=n, options={"target_cycles": n})
         text = env.unwrapped.task_description
-        assert info["target_cycles"] == n and info["cycles_done"] == 0 and not info["is_success"]
-        words = {str(n), NUMBER_WORDS[n], {1: "once", 2: "twice"}.get(n, "-")}
+        expected = fixed or n
+        assert info["target_cycles"] == expected and info["cycles_done"] == 0 and not info["is_success"]
+        words = {str(expected), NUMBER_WORDS[expected], {1: "once", 2: "twice"}.get(expected, "-")}
         assert words & set(re.findall(r"\w+", text)), text
         seen.add(text.split()[0])
     assert len(seen) > 1  # several templates are in use
     _, info = env.reset(seed=5)  # without options, N comes from the seed
-    assert 1 <= info["target_cycles"] <= 8
+    assert info["target_cycles"] == fixed if fixed else 1 <= info["target_cycles"] <= 8
     assert make(task).reset(seed=5)[1]["target_cycles"] == info["target_cycles"]
 
 
@@ -120,9 +122,10 @@ def test_expert_episode_terminates_with_success_and_live_count(task):
         if terminated or truncated:
             break
     assert terminated and info["is_success"]
-    assert info["cycle_report"]["counted_cycles"] == 3
-    assert counts == sorted(counts) and counts[-1] == 3  # the live count only grows
-    assert len(info["cycle_report"]["cycle_steps"]) == 3
+    expected = TASKS[task].fixed_cycles or 3
+    assert info["cycle_report"]["counted_cycles"] == expected
+    assert counts == sorted(counts) and counts[-1] == expected  # the live count only grows
+    assert len(info["cycle_report"]["cycle_steps"]) == expected
 
 
 def test_renders_headless_even_if_mujoco_was_imported_first():

@@ -32,7 +32,7 @@ def test_experts_succeed_and_evaluator_agrees(task):
                 break
         report = base.cycle_report()
         success[n] += report.success
-        exact += report.counted_cycles == n
+        exact += report.counted_cycles == (TASKS[task].fixed_cycles or n)
     for n in range(1, 9):
         assert success[n] / EPISODES_PER_N >= 0.95, f"N={n}: {success[n]}/{EPISODES_PER_N} expert successes"
     assert exact / total >= 0.99, f"counted == N in {exact}/{total} episodes"

@@ -188,5 +188,5 @@ def test_task_all_builds_one_dataset_per_task(tmp_path):
         root = tmp_path / "all" / task
         record = json.loads((root / "meta" / "cyclemanip.json").read_text())
         assert record["plan"]["task"] == task and record["plan"]["repo_id"] == f"local/bench_{task}"
-        assert record["episodes"][0]["target_cycles"] == 2
+        assert record["episodes"][0]["target_cycles"] == (TASKS[task].fixed_cycles or 2)  # morse: 9
         assert f"{task}: 1 episodes" in out

@@ -1,0 +1,374 @@
+"""`cyclemanip bench`: CycleManip against LeRobot's policies on the cyclic benchmark, by one command.
+
+    cyclemanip bench --tasks bottle_shaking,block_hammering \\
+        --methods cyclemanip,cyclemanip_no_progress,cyclemanip_no_history,diffusion,act --preset cpu --out DIR
+
+For every task: generate (or reuse) the dataset; for every method: train it with the real `lerobot-train` on
+the same data with the same step budget, then evaluate it with `cyclemanip eval` (the real `lerobot-eval` plus
+cycle reports) on the same seeds, whose commanded counts cover N = 1..8 evenly. Writes into DIR:
+
+    settings.json                    machine, preset and every setting
+    datasets/<task>/                 the LeRobotDatasets
+    train/<task>/<method>/           lerobot-train outputs (train.log, checkpoints)
+    eval/<task>/<method>/            eval_info.json, cycle_reports.jsonl, cycle_metrics.json, videos/
+    results.md, results.json         Suc (%) and Cyc per task and method (+ episodes, seeds, steps)
+    efficiency.md                    params, train step time, peak memory, select_action latency; x diffusion
+    plots/*.png                      success by N, counted-vs-commanded confusion, loss curves, progress accuracy
+
+Resumable: a finished dataset, training or evaluation is reused; a training cut off mid-way resumes from its
+last checkpoint with `--resume=true`. Presets: `smoke` (minutes; checks the pipeline, asserts nothing about
+success), `cpu` (about 2 hours on 2 cores for two tasks and five methods), `paper` (GPU scale).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+METHODS = ("cyclemanip", "cyclemanip_no_progress", "cyclemanip_no_history", "diffusion", "act")
+USES_LANGUAGE = {"cyclemanip": True, "cyclemanip_no_progress": True, "cyclemanip_no_history": True,
+                 "diffusion": False, "act": False}
+
+
+@dataclass
+class Preset:
+    demos: int  # per task, commanded counts spread over 1..8
+    steps: int  # training steps, the same for every method
+    batch_size: int
+    eval_episodes: int  # per task and method, seeds 1000.. (N = 1 + seed mod 8)
+    image_size: int = 224
+    n_points: int = 1024
+    eval_batch: int = 2
+    save_freq: int = 2000
+    episode_length: int | None = None  # None: the task's limit
+    cyclemanip: list[str] = field(default_factory=list)  # extra flags per family
+    diffusion: list[str] = field(default_factory=list)
+    act: list[str] = field(default_factory=list)
+
+
+_DIFFUSION_COMMON = ["--policy.n_obs_steps=2", "--policy.horizon=8", "--policy.n_action_steps=6",
+                     "--policy.drop_n_last_frames=1", "--policy.pretrained_backbone_weights=null",
+                     "--policy.use_group_norm=true", "--policy.noise_scheduler_type=DDIM",
+                     "--policy.num_inference_steps=10"]
+_ACT_COMMON = ["--policy.chunk_size=8", "--policy.n_action_steps=6", "--policy.pretrained_backbone_weights=null"]
+
+PRESETS = {
+    "smoke": Preset(demos=4, steps=4, batch_size=4, eval_episodes=2, image_size=64, n_points=256, save_freq=4,
+                    episode_length=30,
+                    cyclemanip=["--policy.preset=cpu", "--policy.down_dims=[32,64]", "--policy.num_points=64"],
+                    diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64]",
+                               "--policy.spatial_softmax_num_keypoints=8"],
+                    act=[*_ACT_COMMON, "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
+                         "--policy.n_encoder_layers=1", "--policy.n_vae_encoder_layers=1", "--policy.latent_dim=8"]),
+    "cpu": Preset(demos=80, steps=8000, batch_size=32, eval_episodes=40, image_size=96, n_points=1024,
+                  save_freq=2000,
+                  cyclemanip=["--policy.preset=cpu"],
+                  diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[64,128,256]",
+                             "--policy.diffusion_step_embed_dim=32", "--policy.spatial_softmax_num_keypoints=16"],
+                  act=[*_ACT_COMMON, "--policy.dim_model=128", "--policy.n_heads=4", "--policy.dim_feedforward=512",
+                       "--policy.n_encoder_layers=2", "--policy.n_vae_encoder_layers=2"]),
+    "paper": Preset(demos=200, steps=100_000, batch_size=128, eval_episodes=100, save_freq=20_000,
+                    diffusion=[*_DIFFUSION_COMMON], act=[*_ACT_COMMON]),
+}
+
+
+def method_flags(method: str, preset: Preset) -> list[str]:
+    if method == "diffusion":
+        return ["--policy.type=diffusion", *preset.diffusion]
+    if method == "act":
+        return ["--policy.type=act", *preset.act]
+    flags = ["--policy.type=cyclemanip", *preset.cyclemanip]
+    if method == "cyclemanip_no_progress":
+        flags.append("--policy.use_progress_head=false")
+    elif method == "cyclemanip_no_history":
+        flags.append("--policy.use_history=false")
+    elif method != "cyclemanip":
+        raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    return flags
+
+
+# ---- the steps ---------------------------------------------------------------------------------------------
+def _run(cmd: list[str], log: Path) -> None:
+    env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with log.open("a") as f:
+        f.write(f"\n$ {' '.join(cmd)}\n")
+        f.flush()
+        code = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
+    if code != 0:
+        tail = "\n".join(log.read_text().splitlines()[-25:])
+        raise RuntimeError(f"{cmd[0]} failed (exit {code}); log: {log}\n{tail}")
+
+
+def dataset_for(task: str, out: Path, preset: Preset) -> Path:
+    root = out / "datasets" / task
+    if (root / "meta" / "info.json").exists():
+        return root
+    print(f"[bench] generating {preset.demos} demonstrations of {task}", flush=True)
+    _run([str(BIN / "cyclemanip"), "generate", "--task", task, "--episodes", str(preset.demos), "--cycles", "1-8",
+          "--root", str(root), "--repo-id", f"local/bench_{task}", "--image-size", str(preset.image_size),
+          "--n-points", str(preset.n_points), "--overwrite"], out / "datasets" / f"{task}.log")
+    return root
+
+
+_TRAIN_WRAPPER = (  # lerobot-train in this process, then its own peak RSS (so each method's memory is its own)
+    "import resource, sys, json\n"
+    "from lerobot.scripts.lerobot_train import main\n"
+    "out = sys.argv.pop(1)\n"
+    "sys.argv[0] = 'lerobot-train'\n"
+    "try:\n    main()\nfinally:\n"
+    "    open(out, 'w').write(json.dumps({'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))\n")
+
+
+def train(task: str, method: str, root: Path, out: Path, preset: Preset, device: str = "cpu") -> Path:
+    run_dir = out / "train" / task / method
+    final = run_dir / "checkpoints" / f"{preset.steps:06d}" / "pretrained_model"
+    if final.exists():
+        return final
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    log = out / "train" / task / f"{method}.log"
+    last = run_dir / "checkpoints" / "last" / "pretrained_model"
+    memory = ["-c", _TRAIN_WRAPPER, str(out / "train" / task / f"{method}.memory.json")]
+    if last.exists():  # cut off earlier: continue from the last checkpoint
+        print(f"[bench] resuming {method} on {task}", flush=True)
+        args = [f"--config_path={last / 'train_config.json'}", "--resume=true", f"--steps={preset.steps}"]
+    else:
+        shutil.rmtree(run_dir, ignore_errors=True)  # a run without any checkpoint has nothing to keep
+        print(f"[bench] training {method} on {task} for {preset.steps} steps", flush=True)
+        args = [*method_flags(method, preset), f"--dataset.repo_id=local/bench_{task}", f"--dataset.root={root}",
+                f"--output_dir={run_dir}", f"--steps={preset.steps}", f"--batch_size={preset.batch_size}",
+                f"--save_freq={min(preset.save_freq, preset.steps)}", f"--log_freq={max(1, preset.steps // 50)}",
+                "--num_workers=0", "--policy.push_to_hub=false", f"--policy.device={device}", "--seed=1000"]
+    _run([sys.executable, *memory, *args], log)
+    return final
+
+
+def evaluate(task: str, method: str, ckpt: Path, out: Path, preset: Preset, device: str = "cpu") -> Path:
+    from gym_cyclemanip import gym_id
+
+    ev = out / "eval" / task / method
+    if (ev / "cycle_metrics.json").exists():
+        return ev
+    shutil.rmtree(ev, ignore_errors=True)
+    ev.parent.mkdir(parents=True, exist_ok=True)
+    print(f"[bench] evaluating {method} on {task} ({preset.eval_episodes} episodes)", flush=True)
+    flags = [f"--policy.path={ckpt}", f"--env.task={gym_id(task).split('/', 1)[1]}", "--env.obs_type=all",
+             f"--env.image_size={preset.image_size}", f"--env.n_points={preset.n_points}", "--env.cycles=1-8",
+             f"--eval.n_episodes={preset.eval_episodes}", f"--eval.batch_size={preset.eval_batch}",
+             "--eval.use_async_envs=true", f"--policy.device={device}", "--seed=1000", f"--output_dir={ev}"]
+    if preset.episode_length:
+        flags.append(f"--env.episode_length={preset.episode_length}")
+    _run([str(BIN / "cyclemanip"), "eval", *flags], out / "eval" / task / f"{method}.log")
+    return ev
+
+
+# ---- reading the results ----------------------------------------------------------------------------------
+def _number(text: str) -> float:
+    scale = {"K": 1e3, "M": 1e6, "B": 1e9}.get(text[-1], 1)
+    return float(text[:-1] if text[-1] in "KMB" else text) * scale
+
+
+def training_curve(log: Path) -> list[dict]:
+    """The logged lines of a lerobot-train log: step, loss, update/data seconds and policy extras."""
+    rows = []
+    for line in log.read_text().splitlines() if log.exists() else []:
+        if " step:" not in line or " loss:" not in line:
+            continue
+        fields = dict(re.findall(r"(\w+):([-\d.eE+]+[KMB]?)\b", line))
+        try:
+            rows.append({k: _number(v) for k, v in fields.items() if k in (
+                "step", "loss", "updt_s", "data_s", "diffusion_loss", "progress_loss", "progress_accuracy")})
+        except ValueError:
+            continue
+    return rows
+
+
+def _params(log: Path) -> int | None:
+    m = re.findall(r"num_learnable_params=(\d+)", log.read_text()) if log.exists() else []
+    return int(m[0]) if m else None
+
+
+def select_action_latency_ms(ckpt: Path, root: Path, calls: int = 60) -> float:
+    """Mean select_action time on a stream of real dataset observations (batch 1), in a child process."""
+    code = (
+        "import json, sys, time, torch\n"
+        "import lerobot_policy_cyclemanip\n"
+        "from lerobot.configs.policies import PreTrainedConfig\n"
+        "from lerobot.datasets.lerobot_dataset import LeRobotDataset\n"
+        "from lerobot.policies.factory import make_policy, make_pre_post_processors\n"
+        "ckpt, root, calls = sys.argv[1], sys.argv[2], int(sys.argv[3])\n"
+        "torch.set_num_threads(1)\n"
+        "cfg = PreTrainedConfig.from_pretrained(ckpt); cfg.pretrained_path = ckpt; cfg.device = 'cpu'\n"
+        "ds = LeRobotDataset('local/x', root=root)\n"
+        "policy = make_policy(cfg, ds_meta=ds.meta); policy.eval()\n"
+        "pre, post = make_pre_post_processors(cfg, pretrained_path=ckpt)\n"
+        "keys = [k for k in ds.meta.features if k.startswith('observation.')]\n"
+        "obs = [{**{k: ds[i][k].unsqueeze(0) for k in keys}, 'task': [ds[i]['task']]} for i in range(calls)]\n"
+        "with torch.inference_mode():\n"
+        "    for o in obs[:12]: post(policy.select_action(pre(dict(o))))\n"
+        "    policy.reset(); t0 = time.perf_counter()\n"
+        "    for o in obs: post(policy.select_action(pre(dict(o))))\n"
+        "print(json.dumps(1000 * (time.perf_counter() - t0) / len(obs)))\n")
+    out = subprocess.run([sys.executable, "-c", code, str(ckpt), str(root), str(calls)], capture_output=True,
+                         text=True, env=dict(os.environ, HF_HUB_OFFLINE="1"))
+    if out.returncode != 0:
+        raise RuntimeError(f"latency measurement failed for {ckpt}:\n{out.stderr[-3000:]}")
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+# ---- the report ---------------------------------------------------------------------------------------------
+def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: str, preset: Preset,
+                  efficiency: dict) -> list[dict]:
+    rows = []
+    for task in tasks:
+        for method in methods:
+            m = json.loads((out / "eval" / task / method / "cycle_metrics.json").read_text())
+            rows.append({"task": task, "method": method, "success_rate": m["overall"]["success_rate"],
+                         "cycle_deviation": m["overall"]["cycle_deviation"],
+                         "exact_count_rate": m["overall"]["exact_count_rate"], "episodes": m["overall"]["episodes"],
+                         "seeds": [min(m["seeds"]), max(m["seeds"])], "training_steps": preset.steps,
+                         "demonstrations": preset.demos, "uses_instruction": USES_LANGUAGE[method],
+                         "per_n": m["per_n"], "failures": m["failures"]})
+    (out / "results.json").write_text(json.dumps(rows, indent=2))
+    lines = [f"# cyclemanip bench, preset `{preset_name}`", "",
+             f"{preset.demos} demonstrations per task (N = 1..8 evenly), {preset.steps} training steps at batch "
+             f"{preset.batch_size} for every method, {preset.eval_episodes} evaluation episodes per task and method "
+             "(seeds 1000.., N = 1 + seed mod 8). Suc = episodes with exactly N cycles and the end condition met; "
+             "Cyc = mean |counted - N|. Settings: settings.json.", "",
+             "| task | method | Suc (%) | Cyc | exact count (%) | episodes | uses the instruction |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['task']} | {r['method']} | {r['success_rate']:.1f} | {r['cycle_deviation']:.2f} | "
+                     f"{r['exact_count_rate']:.1f} | {r['episodes']} | "
+                     f"{'yes' if r['uses_instruction'] else 'no: a stock LeRobot policy without a text input'} |")
+    (out / "results.md").write_text("\n".join(lines) + "\n")
+
+    base = efficiency.get("diffusion")
+    eff = ["# Efficiency, measured in the same run", "",
+           "Train step = LeRobot's logged update + data time per step (mean over the logged steps after the first); "
+           "peak RSS of the training process; select_action = mean over 60 calls on dataset observations, batch "
+           "1, one torch thread. Ratios against `diffusion` (first task).", "",
+           "| method | params | train step (s) | x diffusion | peak RSS (MB) | x diffusion | select_action (ms) | "
+           "x diffusion |", "|---|---|---|---|---|---|---|---|"]
+    for method, e in efficiency.items():
+        def ratio(key, e=e):
+            return f"{e[key] / base[key]:.2f}" if base and base.get(key) else "-"
+        params = f"{e['params'] / 1e6:.2f} M" if e.get("params") else "-"
+        eff.append(f"| {method} | {params} | {e['train_step_s']:.3f} | {ratio('train_step_s')} | "
+                   f"{e['peak_rss_mb']:.0f} | {ratio('peak_rss_mb')} | {e['select_action_ms']:.1f} | "
+                   f"{ratio('select_action_ms')} |")
+    (out / "efficiency.md").write_text("\n".join(eff) + "\n")
+    (out / "efficiency.json").write_text(json.dumps(efficiency, indent=2))
+    return rows
+
+
+def plot(out: Path, tasks: list[str], methods: list[str], rows: list[dict]) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from lerobot_cyclemanip.evaluate import load_reports
+
+    plots = out / "plots"
+    plots.mkdir(exist_ok=True)
+    written = []
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.5), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        for r in (r for r in rows if r["task"] == task):
+            ns = sorted(int(n) for n in r["per_n"])
+            ax.plot(ns, [r["per_n"][str(n)]["success_rate"] for n in ns], marker="o", label=r["method"])
+        ax.set(title=task, xlabel="commanded cycles N", ylabel="success (%)", ylim=(-5, 105))
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(plots / "success_by_n.png", dpi=120)
+    written.append(plots / "success_by_n.png")
+    plt.close(fig)
+
+    fig, axes = plt.subplots(len(tasks), len(methods), figsize=(2.6 * len(methods), 2.6 * len(tasks)), squeeze=False)
+    for i, task in enumerate(tasks):
+        for j, method in enumerate(methods):
+            reps = load_reports(out / "eval" / task / method / "cycle_reports.jsonl")
+            conf = np.zeros((12, 8))
+            for r in reps:
+                conf[min(int(r["counted_cycles"]), 11), int(r["target_cycles"]) - 1] += 1
+            axes[i][j].imshow(conf, origin="lower", cmap="Blues", aspect="auto", extent=(0.5, 8.5, -0.5, 11.5))
+            axes[i][j].plot([1, 8], [1, 8], "r:", lw=0.8)
+            axes[i][j].set_title(f"{task}\n{method}", fontsize=7)
+            axes[i][j].set_xlabel("commanded", fontsize=7)
+            axes[i][j].set_ylabel("counted", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(plots / "confusion.png", dpi=120)
+    written.append(plots / "confusion.png")
+    plt.close(fig)
+
+    for key, name in (("loss", "loss_curves.png"), ("progress_accuracy", "progress_accuracy.png")):
+        fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.5), squeeze=False)
+        for ax, task in zip(axes[0], tasks, strict=True):
+            for method in methods:
+                curve = [r for r in training_curve(out / "train" / task / f"{method}.log") if key in r]
+                if curve:
+                    ax.plot([r["step"] for r in curve], [r[key] for r in curve], label=method)
+            ax.set(title=task, xlabel="training step", ylabel=key.replace("_", " "))
+        axes[0][0].legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(plots / name, dpi=120)
+        written.append(plots / name)
+        plt.close(fig)
+    return written
+
+
+def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path, device: str = "cpu") -> list[dict]:
+    from gym_cyclemanip.tasks import TASKS
+
+    if preset_name not in PRESETS:
+        raise SystemExit(f"error: unknown preset {preset_name!r}; choose one of {', '.join(PRESETS)}")
+    bad = [t for t in tasks if t not in TASKS]
+    if bad:
+        raise SystemExit(f"error: unknown task(s) {bad}; choose from {', '.join(sorted(TASKS))}")
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise SystemExit(f"error: unknown method(s) {bad}; choose from {', '.join(METHODS)}")
+    preset = PRESETS[preset_name]
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {"preset": preset_name, "device": device, "tasks": tasks, "methods": methods, "settings": asdict(preset),
+                "flags": {m: method_flags(m, preset) for m in methods},
+                "machine": {"date": time.strftime("%Y-%m-%d %H:%M"), "cpus": os.cpu_count(),
+                            "platform": platform.platform(), "python": platform.python_version()}}
+    previous = out / "settings.json"
+    if previous.exists():
+        old = json.loads(previous.read_text())
+        if (old["preset"], old["settings"]) != (preset_name, settings["settings"]):
+            raise SystemExit(f"error: {out} holds a bench with other settings (preset {old['preset']!r}); "
+                             "use a new --out folder (nothing was changed)")
+    previous.write_text(json.dumps(settings, indent=2))
+    efficiency = {}
+    for task in tasks:
+        root = dataset_for(task, out, preset)
+        for method in methods:
+            ckpt = train(task, method, root, out, preset, device)
+            evaluate(task, method, ckpt, out, preset, device)
+            if method not in efficiency:  # measured once per method, on the first task
+                log = out / "train" / task / f"{method}.log"
+                curve = training_curve(log)[1:] or training_curve(log)
+                mem_file = out / "train" / task / f"{method}.memory.json"
+                efficiency[method] = {
+                    "params": _params(log),
+                    "train_step_s": sum(r.get("updt_s", 0) + r.get("data_s", 0) for r in curve) / max(len(curve), 1),
+                    "peak_rss_mb": json.loads(mem_file.read_text())["peak_rss_mb"] if mem_file.exists() else 0.0,
+                    "select_action_ms": select_action_latency_ms(ckpt, root)}
+    rows = write_results(out, tasks, methods, preset_name, preset, efficiency)
+    plot(out, tasks, methods, rows)
+    print((out / "results.md").read_text())
+    print(f"[bench] results in {out}/results.md, results.json, efficiency.md and plots/")
+    return rows
