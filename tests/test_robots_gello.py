@@ -196,3 +196,61 @@ def test_setup_motors_gives_each_servo_its_id(monkeypatch, tmp_path):
                           cycle_udp_port=None)).setup_motors()
     assert ["'gripper'" in installed[0][0], "'joint_1'" in installed[-1][0]] == [True, True]
     assert [s.id for _, s in installed] == [7, 6, 5, 4, 3, 2, 1]
+
+
+def test_lerobot_record_with_gello_and_piper_follower_on_simulated_hardware(tmp_path):
+    """The real-robot recording stack end to end, with only the hardware simulated: lerobot-record with
+    `piper_follower` (real piper-sdk, its CAN frames on python-can's cross-process udp_multicast bus,
+    answered by a simulated Piper in this process) and `gello` (LeRobot's Dynamixel bus on a simulated
+    servo chain). Afterwards the arm was parked and disabled.
+
+    One arm only: python-can's udp_multicast buses share one UDP port, and Linux delivers every group's
+    datagrams to every socket on that port, so two simulated arms would hear each other. The simulated
+    Piper reports at 50 Hz instead of 200 Hz: every simulated device shares this interpreter, and at 200 Hz
+    its frames starve the servo chain's replies on a loaded 2-core machine."""
+    pytest.importorskip("piper_sdk")
+    pytest.importorskip("msgpack")  # python-can's udp_multicast interface needs it
+    from gym_cyclemanip.workcell import HOME_ARM_Q
+    from lerobot_cyclemanip.robots.piper_can_sim import SimulatedPiper
+
+    group = f"239.74.{np.random.randint(1, 250)}.{np.random.randint(1, 250)}"
+    pose = "[" + ",".join(f"{v:g}" for v in np.rad2deg(HOME_ARM_Q).round(1)) + "]"
+    with SimulatedDynamixelChain({i: "xl330-m288" for i in range(1, 8)}) as leader, \
+            SimulatedPiper(group, interface="udp_multicast", rate_hz=50, start_q=HOME_ARM_Q) as arm:
+        for i in range(1, 8):
+            leader.move(i, 2048)
+        calibrate_with_lerobot([leader], tmp_path / "cal", f"--teleop.calibration_pose_deg={pose}")
+        port = free_port()
+        root = tmp_path / "rec"
+        proc = subprocess.Popen(
+            [str(BIN / "lerobot-record"), "--robot.type=piper_follower", "--robot.id=piper",
+             "--robot.can_interface=udp_multicast", f"--robot.can_port={group}", "--robot.max_relative_target=0.3",
+             "--teleop.type=gello", f"--teleop.port={leader.port}", "--teleop.id=leader",
+             f"--teleop.calibration_dir={tmp_path / 'cal'}", "--teleop.cycle_key=null",
+             f"--teleop.cycle_udp_port={port}", "--dataset.repo_id=local/piper", f"--dataset.root={root}",
+             "--dataset.num_episodes=1", "--dataset.episode_time_s=4", "--dataset.fps=20",
+             "--dataset.single_task=shake the bottle once", "--dataset.push_to_hub=false", "--dataset.video=false",
+             "--play_sounds=false", "--display_data=false"],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 120
+        while leader.servos[1].present_position_reads < 40 and time.monotonic() < deadline:
+            time.sleep(0.05)  # recording has started: the leader is being read
+        leader.move(1, 2048 + 512)  # the person turns the shoulder by 45 degrees...
+        time.sleep(0.5)
+        send_mark(port)  # ...and marks a cycle
+        out, _ = proc.communicate(timeout=120)
+        assert proc.returncode == 0, out[-3000:]
+        assert not arm.enabled and arm.disabled_at  # parked at the folded zero pose, then disabled
+        assert np.rad2deg(np.abs(arm.disabled_at[-1]).max()) < 1.0
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = LeRobotDataset("local/piper", root=root)
+    assert ds.meta.robot_type == "piper_follower" and ds.meta.total_episodes == 1
+    action = np.stack(ds.hf_dataset.with_format("numpy")["action"])
+    state = np.stack(ds.hf_dataset.with_format("numpy")["observation.state"])
+    assert ds.features["action"]["names"][0] == "joint_1.pos"
+    assert action[-1, 0] == pytest.approx(HOME_ARM_Q[0] + np.pi / 4, abs=np.deg2rad(0.5))
+    assert state[-1, 0] == pytest.approx(action[-1, 0], abs=0.02)  # the arm got there over CAN
+    assert state[0, 0] == pytest.approx(HOME_ARM_Q[0], abs=0.01)
+    assert action[0, -1] == 0 and action[-1, -1] == 1  # cycle.marks
