@@ -46,8 +46,8 @@ def expert_rollouts(task: str, episodes: int, obs_type: str, seed0: int = 50_000
     base = env.unwrapped
     steps, seconds, rows = 0, 0.0, []
     for i in range(episodes):
-        n = 1 + i % 8
-        base.reset(seed=seed0 + i, options={"target_cycles": n})
+        base.reset(seed=seed0 + i, options={"target_cycles": 1 + i % 8})
+        n = base.target_cycles  # a task may fix its count (MorseTapping: nine taps)
         try:
             expert = base.expert()
         except ExpertPlanningError as err:
@@ -77,7 +77,7 @@ def agreement(task: str, episodes: int) -> dict:
     _, _, rows = expert_rollouts(task, episodes, "state", seed0=90_000)
     planned = [r for r in rows if r["planned"]]
     per_n = {}
-    for n in range(1, 9):
+    for n in sorted({r["n"] for r in rows}):
         rn = [r for r in rows if r["n"] == n]
         per_n[n] = {"episodes": len(rn), "success": sum(r["success"] for r in rn),
                     "exact": sum(r["counted"] == n for r in rn),
@@ -179,7 +179,7 @@ def write_report(results: dict, command: str) -> None:
     lines += ["", "Expert episode length (control steps at 20 Hz, until the end condition holds) by N:", "",
               "| task | " + " | ".join(f"N={n}" for n in range(1, 9)) + " |", "|---|" + "---|" * 8]
     for task, a in results["agreement"].items():
-        lines.append(f"| {task} | " + " | ".join(f"{a['per_n'][n]['mean_length']:.0f}" for n in range(1, 9)) + " |")
+        lines.append(f"| {task} | " + " | ".join(length_at(a, n) for n in range(1, 9)) + " |")
     g = results["generation"]
     lines += ["", f"## Dataset generation ({g['task']})", "",
               f"`cyclemanip {g['command']}`", "",
@@ -218,11 +218,21 @@ def task_pictures() -> dict:
     return out
 
 
+def length_at(agreement: dict, n: int) -> str:
+    """Mean expert length at N as text; a task with a fixed count (one key) shows it under every N."""
+    per_n = agreement["per_n"]
+    key = n if n in per_n or str(n) in per_n else next(iter(per_n))
+    row = per_n.get(key, per_n.get(str(key)))
+    suffix = "" if key in (n, str(n)) else f" (N fixed at {key})"
+    return f"{row['mean_length']:.0f}{suffix}"
+
+
 def write_task_page(results: dict) -> None:
     lines = ["# The tasks", "",
              "Every task runs on the same workcell: two AgileX Piper arms (6 joints + gripper) on 15 cm "
-             "pedestals behind a table, 500 Hz physics, 20 Hz control, a head camera. The arm that works is "
-             "drawn from the seed (the objects are placed on its side); the other arm stays at home. "
+             "pedestals behind a table, 500 Hz physics, 20 Hz control, a head camera. In one-arm tasks the arm "
+             "that works is drawn from the seed (the objects are placed on its side) and the other stays at "
+             "home; the `arms` row of each task says which arms it uses. "
              "Expert lengths are measured by `python benchmarks/sim_bench.py` (control steps until the end "
              "condition holds, mean over episodes).", ""]
     for task, cls in sorted(TASKS.items()):
@@ -230,13 +240,13 @@ def write_task_page(results: dict) -> None:
         lines += [f"## {task}", "", f"![{task}]({results['pictures'][task]})", "",
                   "| | |", "|---|---|",
                   f"| gym id | `gym_cyclemanip/{cls.gym_id}` |",
-                  "| arms | one (left or right, from the seed) |",
+                  f"| arms | {cls.arms} |",
                   f"| counting signal | {cls.counting_signal} |",
                   f"| end condition | {cls.end_condition_text} |",
                   f"| episode limit | {cls.max_episode_steps} control steps ({cls.max_episode_steps / 20:.0f} s) |",
                   f"| instruction templates | {len(cls.templates)}, e.g. \"{cls.templates[0].format(count='three times', arm='left')}\" |",
                   "", "| N | " + " | ".join(str(n) for n in range(1, 9)) + " |", "|---|" + "---|" * 8,
-                  "| expert length (steps) | " + " | ".join(f"{a['per_n'][n]['mean_length']:.0f}" for n in range(1, 9)) + " |",
+                  "| expert length (steps) | " + " | ".join(length_at(a, n) for n in range(1, 9)) + " |",
                   ""]
     (DOCS / "tasks.md").write_text("\n".join(lines))
 
@@ -245,8 +255,11 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--quick", action="store_true")
     p.add_argument("--generate-task", default="bottle_shaking")
+    p.add_argument("--agreement-episodes", type=int, help="expert episodes per task for the evaluator check "
+                   "(default 800; 40 with --quick)")
     args = p.parse_args()
     speed_eps, agree_eps, gen_eps = (8, 40, 10) if args.quick else (32, 800, 100)
+    agree_eps = args.agreement_episodes or agree_eps
     import mujoco
 
     results = {"machine": {"date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count(),
@@ -260,7 +273,8 @@ def main() -> None:
     results["pictures"] = task_pictures()
     results["generation"] = dict(task=args.generate_task, **generation(args.generate_task, gen_eps, 2))
     print(results["generation"], flush=True)
-    command = "python benchmarks/sim_bench.py" + (" --quick" if args.quick else "")
+    command = "python benchmarks/sim_bench.py" + (" --quick" if args.quick else "") + (
+        f" --agreement-episodes {args.agreement_episodes}" if args.agreement_episodes else "")
     write_report(results, command)
     write_task_page(results)
     print(f"wrote {DOCS / 'benchmarks.md'} and {DOCS / 'tasks.md'}")
