@@ -172,3 +172,15 @@ def test_one_gripper_left_by_the_pin_is_not_the_end(withdrawn):
     assert report.counted_cycles == N
     assert not report.end_condition_met and not report.success
     assert report.failure == f"end condition not met: the {stays} gripper has not withdrawn from the objects"
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_rolling_with_one_hand_is_not_the_task(seed):
+    """The right gripper lets go and the left arm alone pushes the pin back and forth N times: 0."""
+    env, t, wps = setup(seed)
+    segs = grasped(t, wps) + [Segment(t.both_target(wps, "grasp", CLOSED, "grasp", GRIPPER_MAX), 8, "let go")]
+    for k in range(N):
+        segs += [Segment(t.both_target(wps, "far", CLOSED, "grasp", GRIPPER_MAX), 10, f"push {k}"),
+                 Segment(t.both_target(wps, "grasp", CLOSED, "grasp", GRIPPER_MAX), 10, f"pull {k}")]
+    report = play(env, segs + put_back(t, wps))
+    assert report.counted_cycles == 0 and not report.success
