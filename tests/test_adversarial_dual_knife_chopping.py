@@ -63,7 +63,7 @@ def strokes(t, wps, sides, fraction=1.0, steps=7):
 def test_one_extra_stroke_is_counted_and_fails(seed):
     env, t, wps = setup(seed)
     report = play(env, t.expert_segments(wps, N + 1))
-    assert report.counted_cycles == N + 1
+    assert report.counted_cycles == N + 1 == report.details["height_dips_left"] + report.details["height_dips_right"]
     assert report.end_condition_met and not report.success
     assert report.failure == f"counted {N + 1} cycles, commanded {N}"
 
@@ -105,6 +105,7 @@ def test_strokes_that_stop_short_of_the_board_count_zero(seed):
     report = play(env, before_chops(t, wps) + strokes(t, wps, ["left", "right"] * 2, fraction=0.6)
                   + after_chops(t, wps))
     assert report.counted_cycles == 0
+    assert (report.details["height_dips_left"], report.details["height_dips_right"]) == (2, 2)  # moved, no touch
     assert report.end_condition_met and not report.success
     assert report.failure == f"counted 0 cycles, commanded {N}"
 
@@ -119,7 +120,7 @@ def test_trembling_on_the_board_counts_once(seed):
              for _ in range(80)]
     segs += [Segment(pose(t, wps, "up", "up"), 7, "up")] + after_chops(t, wps)
     report = play(env, segs)
-    assert report.counted_cycles == 1
+    assert report.counted_cycles == 1 == report.details["height_dips_left"]
     assert report.end_condition_met and not report.success
 
 

@@ -15,9 +15,9 @@ after 15 without; notes A.3), cross-checked by the knife's height: after a cut t
 above where it touched before the next contact can count, so a blade resting, sawing or trembling on
 the carrot counts once. A cut counts only while the knife is held and the carrot is held down by the
 other arm (a knife dropped on the carrot, or a cut on a loose carrot, is not a cut). The report's details
-also give `height_dips`, the held blade's dips of >= 2 cm counted from its height alone, so that a count
-can be checked against the knife's motion (they agree on expert cuts; strokes that stop short of the
-carrot dip without counting). The expert lifts
+also give `height_dips`, the held blade's dips of >= 2 cm over the carrot counted from its height alone,
+so that a count can be checked against the knife's motion (they agree on expert cuts; strokes that stop
+short of the carrot dip without counting). The expert lifts
 the blade 5 cm above the carrot between cuts and presses 4 mm "into" it so that contact is certain.
 """
 
@@ -26,7 +26,6 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from gym_cyclemanip.counting import PeakCounter
 from gym_cyclemanip.expert import ExpertPlanningError, Segment
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import WORLD_CONAFFINITY, WORLD_CONTYPE
@@ -39,6 +38,7 @@ from gym_cyclemanip.tasks.knife import (
     StrokeCounter,
     add_knife,
     add_stand,
+    height_dips,
     knife_axis,
     place_knife,
 )
@@ -46,7 +46,6 @@ from gym_cyclemanip.tasks.knife import (
 BOARD_HALF = (0.15, 0.06, 0.01)
 CUT_LIFT = 0.05  # the blade's edge rises this far above the carrot between cuts
 CUT_PRESS = 0.004
-DIP_PROMINENCE = 0.02
 CUT_STEP = 0.01  # the knife moves this far along the carrot between cuts
 FIRST_CUT = 0.02  # the first cut is this far from the carrot's tip
 MAX_CUTS = 8  # the expert plans this many cut positions (N = 1..8)
@@ -142,7 +141,7 @@ class CarrotCutting(CyclicTask):
         self.carrot_geom = m.geom("carrot_geom").id
         self.counter = StrokeCounter(self.wc, m.geom("knife_blade").id, self.knife_shape.blade_half,
                                      self.carrot_geom, self.carrot_aabb)
-        self._blade_heights: list[float] = []  # the blade's lowest point, per control step while held
+        self._blade_heights: list[float] = []  # the blade's lowest point while held over the carrot
 
     def carrot_aabb(self) -> tuple[np.ndarray, np.ndarray]:
         """The carrot's world bounding box: the capsule's axis extent plus its radius on every axis."""
@@ -165,20 +164,16 @@ class CarrotCutting(CyclicTask):
 
     def detector_control_step(self, step: int) -> None:
         self.counter.end_control_step(SUBSTEPS)
-        if self.held:
+        if self.held and self.counter.over_target():
             self._blade_heights.append(self.counter.blade_low())
 
-    def height_dips(self) -> int:
-        """The cross-check, reported beside the count: dips of the held blade's height by at least
-        DIP_PROMINENCE (the expert's cuts dip 5 cm), whatever they touched."""
-        return int(PeakCounter(prominence=DIP_PROMINENCE, min_distance=3).peaks(-np.array(self._blade_heights)).size)
 
     @property
     def cycle_steps(self) -> list[int]:
         return [(s - 1) // SUBSTEPS + 1 for s in self.counter.onsets]
 
     def extra_details(self) -> dict:
-        return {"knife_arm": self.side, "holder_arm": self.holder, "height_dips": self.height_dips()}
+        return {"knife_arm": self.side, "holder_arm": self.holder, "height_dips": height_dips(self._blade_heights)}
 
     def object_is_placed(self) -> tuple[bool, str]:
         d = self.wc.data

@@ -11,7 +11,8 @@ substep while the blade is within reach of the board, through a hysteresis state
 held (a dropped knife landing on the board is not a chop), and a knife re-arms only after its blade has
 risen 1 cm above where it touched (the knife-height cross-check), so a blade resting or trembling on the
 board counts once. The expert lifts each blade 6 cm between its strokes and presses 4 mm "into" the
-board so that contact is certain.
+board so that contact is certain. The report's details also give each knife's `height_dips` (dips of
+>= 2 cm of the held blade, from its height alone), so that a count can be checked against the motion.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from gym_cyclemanip.tasks.knife import (
     add_knife,
     add_stand,
     box_aabb,
+    height_dips,
     knife_axis,
     place_knife,
 )
@@ -107,6 +109,7 @@ class DualKnifeChopping(CyclicTask):
 
         self.counters = {side: StrokeCounter(self.wc, m.geom(f"knife_{side}_blade").id, self.shapes[side].blade_half,
                                              self.board_geom, board_aabb, target_static=True) for side in ARMS}
+        self._blade_heights: dict[str, list[float]] = {side: [] for side in ARMS}  # held, over the board
 
     # ---- detector ----------------------------------------------------------------------------
     def _knife_held(self, side: str) -> bool:
@@ -124,8 +127,10 @@ class DualKnifeChopping(CyclicTask):
             counter.substep(index, allowed=self._knife_held(side))
 
     def detector_control_step(self, step: int) -> None:
-        for counter in self.counters.values():
+        for side, counter in self.counters.items():
             counter.end_control_step(SUBSTEPS)
+            if self._knife_held(side) and counter.over_target():
+                self._blade_heights[side].append(counter.blade_low())
 
     @property
     def cycle_steps(self) -> list[int]:
@@ -134,7 +139,8 @@ class DualKnifeChopping(CyclicTask):
 
     def extra_details(self) -> dict:
         return {"arm": "both", "first_arm": self.side,
-                **{f"strokes_{side}": len(c.onsets) for side, c in self.counters.items()}}
+                **{f"strokes_{side}": len(c.onsets) for side, c in self.counters.items()},
+                **{f"height_dips_{side}": height_dips(h) for side, h in self._blade_heights.items()}}
 
     def object_is_placed(self) -> tuple[bool, str]:
         d = self.wc.data

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from gym_cyclemanip.counting import ContactOnsetCounter
+from gym_cyclemanip.counting import ContactOnsetCounter, PeakCounter
 from gym_cyclemanip.piper import WORLD_CONAFFINITY, WORLD_CONTYPE
 from gym_cyclemanip.scene import TABLE_Z
 
@@ -39,6 +39,7 @@ STAND_HALF_WIDTH = 0.012
 # a blade resting and trembling on the target counts once.
 ON_STEPS, OFF_STEPS, REARM_HEIGHT = 2, 15, 0.01
 NEAR_MARGIN = 0.02  # within this of the target, contacts are sampled every substep
+DIP_PROMINENCE = 0.02  # the height cross-check's threshold (the experts' strokes dip 5-6.4 cm)
 # Knife stands lie at y in this range. The palm reaches 5 cm to each side of the tcp along the finger
 # axis (~world y for a knife along x), and the pedestals' front faces are at y = -0.24: at y = -0.19 the
 # palm hit the pedestal while grasping and the arm missed the stand by 1.5 cm (1 of 200 episodes).
@@ -113,7 +114,8 @@ def add_stand(spec: mujoco.MjSpec, name: str, xy, yaw: float, shape: KnifeShape)
     back, front = -STAND_BACK, shape.handle_half_len - STAND_GAP
     centre = np.asarray(xy) + (back + front) / 2 * knife_axis(yaw)
     spec.worldbody.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=[*centre, TABLE_Z + h],
-                            quat=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)], size=[(front - back) / 2, STAND_HALF_WIDTH, h],
+                            quat=[np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)],
+                            size=[(front - back) / 2, STAND_HALF_WIDTH, h],
                             rgba=[0.1, 0.1, 0.1, 1], contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
 
 
@@ -130,6 +132,13 @@ def knife_axis(yaw: float) -> np.ndarray:
 def box_aabb(data: mujoco.MjData, geom: int, half) -> tuple[np.ndarray, np.ndarray]:
     """World axis-aligned bounding box of a box geom: its centre and half extents (|R| @ half)."""
     return data.geom_xpos[geom].copy(), np.abs(data.geom_xmat[geom].reshape(3, 3)) @ np.asarray(half)
+
+
+def height_dips(heights: list[float]) -> int:
+    """The height cross-check reported beside a contact count: dips of a held blade's lowest point (one
+    sample per control step while over the target, `StrokeCounter.over_target`) by at least
+    DIP_PROMINENCE, whatever the blade touched."""
+    return int(PeakCounter(prominence=DIP_PROMINENCE, min_distance=3).peaks(-np.asarray(heights)).size)
 
 
 class StrokeCounter:
@@ -177,6 +186,12 @@ class StrokeCounter:
         d, g, h = self.wc.data, self.blade_geom, self._half
         r = d.geom_xmat[g].tolist()
         return float(d.geom_xpos[g][2]) - (abs(r[6]) * h[0] + abs(r[7]) * h[1] + abs(r[8]) * h[2])
+
+    def over_target(self) -> bool:
+        """The blade's horizontal bounding box overlaps the target's (the blade is above or at it)."""
+        centre, half = box_aabb(self.wc.data, self.blade_geom, self.blade_half)
+        t_centre, t_half = self._target_box()
+        return bool(np.all(np.abs(centre[:2] - t_centre[:2]) <= half[:2] + t_half[:2]))
 
     def begin_control_step(self) -> bool:
         """Could the blade reach the target within the coming control step (at 3x its last speed)?"""
