@@ -13,6 +13,7 @@
     cyclemanip deploy --policy.path=P --robot.type=R [--task T --duration_s S --fps F]
                                              a trained policy in closed loop on a robot
     cyclemanip eval LEROBOT-EVAL-FLAGS...    lerobot-eval plus Suc/Cyc and per-episode cycle reports
+    cyclemanip viz --dataset DIR --episode K | --policy CKPT --task T --seed S  [--save F.rrd]
     cyclemanip bench --tasks T1,T2 --methods M1,M2 --preset smoke|cpu|paper --out DIR
                                              CycleManip vs LeRobot's policies: results, plots, efficiency
 """
@@ -142,6 +143,21 @@ def _mark_cycle(args) -> int:
     return 0
 
 
+def _viz(args) -> int:
+    from lerobot_cyclemanip import viz
+
+    if bool(args.dataset) == bool(args.policy):
+        raise SystemExit("error: give either --dataset DIR [--episode K] or --policy CKPT --task T [--seed S]")
+    if args.dataset:
+        frames = viz.dataset_episode(Path(args.dataset), args.episode, args.save)
+    else:
+        if args.task not in _tasks():
+            raise SystemExit(f"error: --task must be one of {', '.join(sorted(_tasks()))}")
+        frames = viz.evaluation_episode(Path(args.policy), args.task, args.seed, args.save, args.max_steps)
+    print(f"logged {frames} frames" + (f" to {args.save}" if args.save else ""))
+    return 0
+
+
 def _bench_methods() -> tuple[str, ...]:
     from lerobot_cyclemanip.bench import METHODS
 
@@ -220,6 +236,16 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", required=True, help="results folder; rerunning with it resumes")
     b.add_argument("--device", default="cpu", help="torch device for training and evaluation")
     b.set_defaults(func=_bench)
+
+    v = sub.add_parser("viz", help="show a dataset episode or an evaluation episode in rerun")
+    v.add_argument("--dataset", help="a dataset folder (with --episode)")
+    v.add_argument("--episode", type=int, default=0)
+    v.add_argument("--policy", help="a checkpoint's pretrained_model folder: run and show one evaluation episode")
+    v.add_argument("--task", help="with --policy: the task name")
+    v.add_argument("--seed", type=int, default=1000, help="with --policy: the episode's seed (N = 1 + seed mod 8)")
+    v.add_argument("--max-steps", type=int, help="with --policy: stop the episode earlier")
+    v.add_argument("--save", help="write a .rrd file instead of opening the viewer (headless)")
+    v.set_defaults(func=_viz)
 
     k = sub.add_parser("mark-cycle", help="press the cycle key of a lerobot-record running on this machine")
     k.add_argument("--port", type=int, default=50555)

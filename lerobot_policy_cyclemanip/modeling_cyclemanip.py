@@ -241,6 +241,20 @@ class CycleManipPolicy(PreTrainedPolicy):
                                        batch.get(pad_key(c.history_key)), batch.get("task"))
         return self.model.progress_head(f_lh).softmax(-1)
 
+    @torch.no_grad()
+    def current_progress(self) -> Tensor | None:
+        """(B,) the progress head's estimate for the current episode so far (expected bin centre in [0, 1]);
+        None without the head or before the first frame. For visualisation: actions never depend on it."""
+        if self.model.progress_head is None or self._episode.frames == 0:
+            return None
+        c = self.config
+        inputs = self._episode_batch(self._last_tasks)
+        _, f_lh = self.model.condition(inputs["high"], inputs[c.recent_key], inputs.get(c.history_key),
+                                       inputs.get(pad_key(c.history_key)), inputs["task"])
+        probs = self.model.progress_head(f_lh).softmax(-1)
+        centres = (torch.arange(c.progress_bins, device=probs.device) + 0.5) / c.progress_bins
+        return probs @ centres
+
     def _remember(self, batch: dict[str, Tensor]) -> None:
         c, ep = self.config, self._episode
         for key in {c.recent_key, c.high_overhead_key} | ({c.history_key} if c.use_history else set()):
@@ -270,6 +284,7 @@ class CycleManipPolicy(PreTrainedPolicy):
         """One (B, action_dim) action; a new chunk is predicted every n_action_steps calls."""
         c = self.config
         self._remember(batch)
+        self._last_tasks = batch.get("task")
         if not self._actions:
             inputs = self._episode_batch(batch.get("task"))
             cond, _ = self.model.condition(inputs["high"], inputs[c.recent_key], inputs.get(c.history_key),

@@ -193,6 +193,15 @@ def test_lerobot_train_with_workers_resume_then_lerobot_eval(dataset, tmp_path):
     assert metrics["overall"]["episodes"] == 3 and metrics["seeds"] == [1000, 1001, 1002]
     assert sorted(metrics["per_n"]) == ["1", "2", "3"]  # N = 1 + seed mod 8
     assert metrics["lerobot_pc_success"] == 100.0 * metrics["overall"]["success_rate"] / 100.0
+    # one evaluation episode in rerun: predicted progress from the policy's head against the true progress
+    from test_viz import entities, series
+
+    rrd = tmp_path / "eval.rrd"
+    run(BIN / "cyclemanip", "viz", "--policy", out / "checkpoints" / "last" / "pretrained_model", "--task",
+        "bottle_shaking", "--seed", 1003, "--max-steps", 12, "--save", rrd)
+    assert {"/camera/head", "/world/point_cloud", "/cycles/count"} <= entities(rrd)
+    predicted, true = series(rrd, "/progress/predicted"), series(rrd, "/progress/true")
+    assert len(predicted) == len(true) == 12 and all(0 <= v <= 1 for _, v in predicted)
 
 
 def test_checkpoint_loads_back_and_reproduces_actions(dataset, tmp_path):
