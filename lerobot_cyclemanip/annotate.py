@@ -14,9 +14,11 @@ trajectory when the marks disagree and the trajectory count equals the number th
 `cycle.count` (cycles completed before the frame's action), `cycle.target` (N) and `cycle.progress`
 (t / T), like generated datasets, and `observation.ee_pose` (forward kinematics of the recorded joints,
 the cyclemanip policy's dense history) when it is missing; `cycle.marks` leaves `action`; statistics are
-recomputed. The result
-replaces the dataset in place (written beside it first) unless `--output` is given, and
-`meta/cyclemanip_annotation.json` says what was decided for every episode.
+recomputed. The result replaces the dataset in place (written beside it first) unless `--output` is
+given, and `meta/cyclemanip_annotation.json` says what was decided for every episode.
+
+The trajectory counter knows the two tasks whose real-world versions the authors recorded with a
+Piper (hammering, bottle shaking); for other tasks the marks alone are used.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import json
 import re
 import shutil
 from dataclasses import asdict, dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -69,15 +72,22 @@ def target_from_instruction(text: str) -> int | None:
     return _WORDS.get(m.group(1)) if m else None
 
 
+@lru_cache(maxsize=1)
+def _piper_model():
+    """The bimanual Piper model for forward kinematics, compiled once per process."""
+    from gym_cyclemanip.scene import build_scene
+    from gym_cyclemanip.workcell import Workcell
+
+    return Workcell(build_scene(None, 32, 32))
+
+
 def ee_poses(joints14: np.ndarray) -> np.ndarray:
     """(T, 16) end-effector poses like gym_cyclemanip's `ee_pose` (per arm: tcp xyz, quaternion wxyz,
     gripper) from (T, 14) joint vectors [L6, Lgrip, R6, Rgrip], by forward kinematics of the Piper model."""
     import mujoco
 
-    from gym_cyclemanip.scene import build_scene
-    from gym_cyclemanip.workcell import Workcell
-
-    wc = Workcell(build_scene(None, 32, 32))
+    wc = _piper_model()
+    joints14 = np.atleast_2d(joints14)
     out = np.empty((len(joints14), 16))
     for t, q in enumerate(joints14):
         wc.set_joint_vector(np.asarray(q, dtype=float))

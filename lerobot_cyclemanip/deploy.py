@@ -16,13 +16,13 @@ saved pre/post-processors, `predict_action`, the robot factory.
 import logging
 import time
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 from lerobot.configs import parser
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.robots.config import RobotConfig
 
+from lerobot_cyclemanip.annotate import ee_poses
 from lerobot_cyclemanip.robots.piper_common import CYCLE_MARKS
 
 logger = logging.getLogger(__name__)
@@ -55,25 +55,6 @@ class DeployConfig:
         return ["policy"]
 
 
-@lru_cache(maxsize=1)
-def _fk():
-    """One Piper model for forward kinematics, compiled once per process."""
-    from gym_cyclemanip.scene import build_scene
-    from gym_cyclemanip.workcell import Workcell
-
-    return Workcell(build_scene(None, 32, 32))
-
-
-def ee_pose(q14: np.ndarray) -> np.ndarray:
-    """gym_cyclemanip's 16-D `ee_pose` of a 14-D bimanual Piper joint vector."""
-    import mujoco
-
-    wc = _fk()
-    wc.set_joint_vector(np.asarray(q14, dtype=float))
-    mujoco.mj_kinematics(wc.model, wc.data)
-    return wc.ee_pose()
-
-
 def observation_frame(obs: dict, robot, needs_ee: bool) -> dict[str, np.ndarray]:
     """The robot's observation as dataset-style arrays (what `predict_action` takes)."""
     state_names = [k for k, v in robot.observation_features.items() if v is float]
@@ -85,7 +66,7 @@ def observation_frame(obs: dict, robot, needs_ee: bool) -> dict[str, np.ndarray]
         if len(state_names) != 14:
             raise ValueError(f"the policy reads {EE_KEY}, computed by forward kinematics of the bimanual Piper's "
                              f"14 joints; {robot.name} reports {len(state_names)} state values")
-        frame[EE_KEY] = ee_pose(frame["observation.state"]).astype(np.float32)
+        frame[EE_KEY] = ee_poses(frame["observation.state"])[0].astype(np.float32)
     return frame
 
 
