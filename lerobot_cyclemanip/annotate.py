@@ -4,9 +4,9 @@ Recordings made with lerobot-record carry the operator's cycle-key presses as `c
 vector (cumulative count; see lerobot_cyclemanip/teleoperators/cycle_key.py). A second, independent
 count comes from the end-effector trajectory: the recorded joint positions are put through the Piper's
 forward kinematics (the gym_cyclemanip model, same kinematics as the real arm) and the task's cyclic
-motion is counted as peaks of the active arm's tcp height while it holds the object (gripper commanded
-closed). Hammer strikes are the minima of the height, bottle shakes its maxima (both experts' cycles move
-the tcp 4-7 cm; the prominence threshold is 2 cm).
+motion is counted as peaks of one coordinate of the working arm's tcp while it holds the object (gripper
+commanded closed): hammer strikes are minima of its height, bottle shakes maxima, roller strokes maxima
+along y (TRACE_RULES; the experts' cycles move the tcp 4-7 cm, the prominence threshold is 2 cm).
 
 Per episode the labels come from (`--source auto`): the marks when they agree with the trajectory; the
 trajectory when the marks disagree and the trajectory count equals the number the instruction states
@@ -17,8 +17,7 @@ the cyclemanip policy's dense history) when it is missing; `cycle.marks` leaves 
 recomputed. The result replaces the dataset in place (written beside it first) unless `--output` is
 given, and `meta/cyclemanip_annotation.json` says what was decided for every episode.
 
-The trajectory counter knows the two tasks whose real-world versions the authors recorded with a
-Piper (hammering, bottle shaking); for other tasks the marks alone are used.
+Tasks without a rule (see TRACE_RULES) are annotated from the marks alone.
 """
 
 from __future__ import annotations
@@ -35,10 +34,21 @@ import numpy as np
 from lerobot_cyclemanip.robots.piper_common import CYCLE_MARKS
 
 LABELS = ("cycle.count", "cycle.target", "cycle.progress")
-PROMINENCE = 0.02  # m of tcp height
+PROMINENCE = 0.02  # m
 MIN_DISTANCE = 3  # frames between two counted cycles
-# task -> sign of the tcp-height signal whose peaks are the cycles (+1 maxima, -1 minima)
-TRACE_RULES = {"block_hammering": -1, "bottle_shaking": +1}
+# task -> (tcp axis, sign): the cycles are the peaks (+1 maxima, -1 minima) of this world coordinate of the
+# working arm's tcp while it holds. Read off each task's expert (3 seeds, N = 1, 2, 5: exactly N peaks;
+# tests/test_robots_annotate.py keeps it so). No rule, so marks only: morse_tapping (its cycles, SOS, are
+# taps grouped by timing), chemical_mixing and dual_knife_chopping (two arms make cyclic-looking motions,
+# dropper dips or alternating knives, and the arm with more peaks is not always the counted one).
+TRACE_RULES = {
+    "block_hammering": ("z", -1),  # strikes: the head comes down
+    "bottle_shaking": ("z", +1),  # shakes: the bottle rises as it tips
+    "carrot_cutting": ("z", -1),  # cuts: the blade comes down
+    "egg_beating": ("y", -1),
+    "roller_rolling": ("y", +1),  # strokes along the table
+}
+AXES = {"x": 0, "y": 1, "z": 2}
 SOURCES = ("auto", "marks", "detector")
 _WORDS = {"once": 1, "twice": 2, "one": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6, "seven": 7,
           "eight": 8, "nine": 9, "ten": 10, "eleven": 11, "twelve": 12}
@@ -106,7 +116,7 @@ def trajectory_cycles(task: str, state14: np.ndarray, action14: np.ndarray,
     """Frame indices of the cycles seen in one episode's end-effector trajectory."""
     from scipy.signal import find_peaks
 
-    sign = TRACE_RULES[task]
+    axis, sign = TRACE_RULES[task]
     tcp = tcp_traces(state14) if tcp is None else tcp
     best: list[int] = []
     for arm, grip_col in ((0, 6), (1, 13)):
@@ -117,8 +127,8 @@ def trajectory_cycles(task: str, state14: np.ndarray, action14: np.ndarray,
         if held.size < 3:
             continue
         lo, hi = held[0], held[-1] + 1
-        z = tcp[lo:hi, arm, 2]
-        peaks, _ = find_peaks(sign * z, prominence=PROMINENCE, distance=MIN_DISTANCE)
+        signal = tcp[lo:hi, arm, AXES[axis]]
+        peaks, _ = find_peaks(sign * signal, prominence=PROMINENCE, distance=MIN_DISTANCE)
         if len(peaks) > len(best):
             best = [int(p + lo) for p in peaks]
     return best
