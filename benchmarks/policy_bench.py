@@ -50,7 +50,7 @@ def _rss_kb(field: str) -> int:
 
 
 def measure(method: str, root: Path, steps: int, warmup: int, batch_size: int, t_points: list[int],
-            threads: int) -> dict:
+            threads: int, repeats: int = 3) -> dict:
     """Runs in a child process: train steps and select_action latency of one method."""
     import numpy as np
     import torch
@@ -104,27 +104,29 @@ def measure(method: str, root: Path, steps: int, warmup: int, batch_size: int, t
     frames = [meta_ds[i] for i in range(min(len(meta_ds), 120))]
     obs_stream = [{**{k: f[k].unsqueeze(0) for k in keys}, "task": [f["task"]]} for f in frames]
     call_s, chunk_at = [], {}
-    horizon = max(t_points)
+    horizon = max(t_points) if policy_type == "cyclemanip" else 120  # only cyclemanip's t-dependence is measured
     with torch.inference_mode():
         for t in range(12):  # warm-up episode: loads the text encoder, fills caches
             post(policy.select_action(pre(dict(obs_stream[t]))))
-        policy.reset()
-        for t in range(1, horizon + 1):
-            obs = pre(dict(obs_stream[(t - 1) % len(obs_stream)]))
-            fresh = not getattr(policy, "_actions", None) and not (
-                hasattr(policy, "_queues") and policy._queues and len(policy._queues["action"]) > 0)
-            t0 = time.perf_counter()
-            post(policy.select_action(obs))
-            dt = time.perf_counter() - t0
-            call_s.append(dt)
-            if fresh:
-                chunk_at[t] = dt
-    result["select_action_mean_ms"] = 1000 * float(np.mean(call_s[:120]))
+        for _ in range(repeats):  # a few episodes, so one slow call (another process) does not decide
+            policy.reset()
+            for t in range(1, horizon + 1):
+                obs = pre(dict(obs_stream[(t - 1) % len(obs_stream)]))
+                fresh = not getattr(policy, "_actions", None) and not (
+                    hasattr(policy, "_queues") and policy._queues and len(policy._queues["action"]) > 0)
+                t0 = time.perf_counter()
+                post(policy.select_action(obs))
+                dt = time.perf_counter() - t0
+                if t <= 120:
+                    call_s.append(dt)
+                if fresh:
+                    chunk_at.setdefault(t, []).append(dt)
+    result["select_action_mean_ms"] = 1000 * float(np.mean(call_s))
     if policy_type == "cyclemanip":
         latency = {}
-        for t in t_points:  # the chunk-predicting calls nearest t (three of them, averaged)
+        for t in t_points:  # median over the repeats of the chunk-predicting calls nearest t (three of them)
             near = sorted(chunk_at, key=lambda s: abs(s - t))[:3]
-            latency[t] = 1000 * float(np.mean([chunk_at[s] for s in near]))
+            latency[t] = 1000 * float(np.median([x for s in near for x in chunk_at[s]]))
         result["chunk_latency_ms"] = latency
     return result
 
@@ -149,23 +151,28 @@ def write_report(results: dict, command: str) -> None:
              f"{UNET['num_inference_steps']} steps), batch {base['batch_size']}, {base['steps']} timed steps "
              "after warm-up. `diffusion` is LeRobot's (images, n_obs_steps=2, the paper's DP); the "
              "cyclemanip rows use point clouds unless named `_images`.", "",
-             "| method | params | train step (s) | data / update (s) | x diffusion | peak RSS in training (MB) "
-             "| x diffusion | select_action (ms/call) | x diffusion |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| method | params | train step (s) | data / update (s) | x diffusion | peak RSS (MB) | x diffusion "
+             "| of which training (MB) | select_action (ms/call) | x diffusion |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for name, r in rows.items():
         lines.append(
             f"| {name} | {r['params'] / 1e6:.1f} M | {r['train_step_s']:.3f} | {r['data_s']:.3f} / "
             f"{r['update_s']:.3f} | {r['train_step_s'] / base['train_step_s']:.2f} | "
-            f"{r['train_extra_rss_mb']:.0f} | {r['train_extra_rss_mb'] / max(base['train_extra_rss_mb'], 1):.2f} | "
+            f"{r['peak_rss_mb']:.0f} | {r['peak_rss_mb'] / base['peak_rss_mb']:.2f} | {r['train_extra_rss_mb']:.0f} | "
             f"{r['select_action_mean_ms']:.1f} | {r['select_action_mean_ms'] / base['select_action_mean_ms']:.2f} |")
     cm = rows["cyclemanip"]["chunk_latency_ms"]
     ts = sorted(cm, key=int)
     spread = max(cm.values()) / min(cm.values()) - 1
     lines += ["", "Latency of the `select_action` calls that predict a new chunk, t frames into an episode "
-              "(cyclemanip, point clouds; every frame's cloud is encoded once when it arrives and cached):", "",
+              "(cyclemanip, point clouds; every frame's cloud is encoded once when it arrives and cached; median "
+              "over 3 episodes of the 3 chunk calls nearest t):", "",
               "| t | " + " | ".join(str(t) for t in ts) + " |", "|---|" + "---|" * len(ts),
               "| ms | " + " | ".join(f"{cm[t]:.1f}" for t in ts) + " |", "",
               f"Largest over smallest: {1 + spread:.2f} (target: within 1.15).", "",
+              "Peak RSS is the whole training process (the policy, LeRobot, the dataset and, for cyclemanip, "
+              "the in-memory history columns); \"of which training\" is its rise during the timed steps "
+              "(activations and optimizer state): the point-cloud encoder's per-point activations over K = 6 "
+              "frames x 1024 points are what cyclemanip adds there.", "",
               "Targets (issue 4): <= 1.25x diffusion to train, <= 1.10x at inference (the paper measured 1.40x "
               "and 1.07x on a GPU). The data column is LeRobot's loader: it decodes every video key of a "
               "sample whether the policy uses it or not, so the point-cloud rows still pay for decoding the "
