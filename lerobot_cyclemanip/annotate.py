@@ -13,8 +13,8 @@ trajectory when the marks disagree and the trajectory count equals the number th
 (a missed or double key press is repaired); otherwise the marks, flagged in the report. The dataset gets
 `cycle.count` (cycles completed before the frame's action), `cycle.target` (N) and `cycle.progress`
 (t / T), like generated datasets, and `observation.ee_pose` (forward kinematics of the recorded joints,
-the cyclemanip policy's dense history) when it is missing; `cycle.marks` leaves `action`; statistics are
-recomputed. The result replaces the dataset in place (written beside it first) unless `--output` is
+the cyclemanip policy's dense history) when it is missing; `cycle.marks` leaves `action`; the statistics of
+what changed are recomputed. The result replaces the dataset in place (written beside it first) unless `--output` is
 given, and `meta/cyclemanip_annotation.json` says what was decided for every episode.
 
 Tasks without a rule (see TRACE_RULES) are annotated from the marks alone.
@@ -172,7 +172,7 @@ def annotate(root: Path, task: str | None = None, source: str = "auto", output: 
         raise AnnotationError(f"no trajectory counter for task {task!r}; known: {sorted(TRACE_RULES)} "
                               "(or annotate from the cycle-key marks alone: omit --task)")
     # LeRobot's dataset stack is heavy to import: only after the checks above
-    from lerobot.datasets.dataset_tools import modify_features, recompute_stats
+    from lerobot.datasets.dataset_tools import modify_features
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     ds = LeRobotDataset(repo_id, root=root)
@@ -250,7 +250,7 @@ def annotate(root: Path, task: str | None = None, source: str = "auto", output: 
         shutil.rmtree(stripped)
     if has_marks:
         _drop_action_column(work, action_names.index(CYCLE_MARKS))
-    recompute_stats(LeRobotDataset(repo_id, root=work))
+    _recompute_stats(work, [*add, "action"])
     (work / "meta" / "cyclemanip_annotation.json").write_text(json.dumps(
         {"task": task, "source": source, "episodes": [asdict(d) for d in decisions]}, indent=2))
     _replace(work, final)
@@ -284,6 +284,31 @@ def _drop_action_column(root: Path, col: int) -> None:
         for c in [c for c in df.columns if c.startswith("stats/action/") and not c.endswith("/count")]:
             df[c] = [np.asarray(v)[keep] for v in df[c]]
         df.to_parquet(path)
+
+
+def _recompute_stats(root: Path, keys: list[str]) -> None:
+    """Statistics of the features that changed, from the data files (only those columns are read), merged
+    into meta/stats.json. (LeRobot's `recompute_stats` reads every column and fails on datasets with
+    2-D features such as `observation.point_cloud`.)"""
+    import pyarrow.parquet as pq
+    from lerobot.datasets.compute_stats import aggregate_stats, compute_episode_stats
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+    from lerobot.datasets.io_utils import write_stats
+
+    meta = LeRobotDatasetMetadata("local/annotating", root=root)
+    feats = {k: meta.features[k] for k in keys}
+    per_episode = []
+    for path in sorted((root / "data").glob("*/*.parquet")):
+        table = pq.read_table(path, columns=["episode_index", *keys])
+        episodes = table.column("episode_index").to_numpy()
+        columns = {k: np.asarray(table.column(k).to_pylist(), dtype=np.float64) for k in keys}
+        for ep in np.unique(episodes):
+            rows = episodes == ep
+            data = {k: (v[rows] if v.ndim > 1 else v[rows][:, None]) for k, v in columns.items()}
+            per_episode.append(compute_episode_stats(data, feats))
+    stats = dict(meta.stats or {})
+    stats.update(aggregate_stats(per_episode))
+    write_stats(stats, root)
 
 
 def _replace(work: Path, final: Path) -> None:

@@ -51,3 +51,31 @@ def test_decide_repairs_only_towards_the_instructed_count():
     assert used == "marks" and counts[-1] == 1 and "disagree" in note
     counts, used, _ = decide(marks, [2], target=None, source="auto", n_frames=6)
     assert used == "marks" and counts.tolist() == [0, 0, 1, 1, 1, 1]
+
+
+def test_annotate_repairs_a_generated_dataset_with_a_point_cloud(tmp_path):
+    """Generated datasets already have labels and 2-D features (the point cloud): re-annotating from the
+    trajectory replaces the labels (same counts as the generator's) and recomputes their statistics."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    bin_ = Path(sys.executable).parent
+    root = tmp_path / "gen"
+    subprocess.run([str(bin_ / "cyclemanip"), "generate", "--task", "block_hammering", "--episodes", "1",
+                    "--cycles", "3", "--root", str(root), "--repo-id", "local/gen", "--workers", "1",
+                    "--image-size", "48", "--n-points", "64"], check=True, capture_output=True, timeout=600)
+    before = np.stack(LeRobotDataset("local/gen", root=root).hf_dataset.with_format("numpy")["cycle.count"])
+    p = subprocess.run([str(bin_ / "cyclemanip"), "annotate", "--dataset", str(root), "--task", "block_hammering"],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    ds = LeRobotDataset("local/gen", root=root)
+    after = np.stack(ds.hf_dataset.with_format("numpy")["cycle.count"]).reshape(-1)
+    assert after[-1] == before.reshape(-1)[-1] == 3
+    # strikes are counted at the bottom of the swing, the generator's label when the hammer is back up:
+    # the two per-frame counts differ by at most one cycle, briefly
+    assert np.abs(after - before.reshape(-1)).max() <= 1 and np.mean(after != before.reshape(-1)) < 0.1
+    assert float(ds.meta.stats["cycle.count"]["max"][0]) == 3.0
+    assert tuple(ds[0]["observation.point_cloud"].shape) == (64, 6)
