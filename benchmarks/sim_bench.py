@@ -34,6 +34,7 @@ import numpy as np  # noqa: E402
 
 import gym_cyclemanip  # noqa: E402
 from gym_cyclemanip.expert import ExpertPlanningError  # noqa: E402
+from gym_cyclemanip.instructions import count_phrase  # noqa: E402
 from gym_cyclemanip.scene import TABLE_Z  # noqa: E402
 from gym_cyclemanip.tasks import TASKS  # noqa: E402
 
@@ -244,7 +245,7 @@ def write_task_page(results: dict) -> None:
                   f"| counting signal | {cls.counting_signal} |",
                   f"| end condition | {cls.end_condition_text} |",
                   f"| episode limit | {cls.max_episode_steps} control steps ({cls.max_episode_steps / 20:.0f} s) |",
-                  f"| instruction templates | {len(cls.templates)}, e.g. \"{cls.templates[0].format(count='three times', arm='left')}\" |",
+                  f"| instruction templates | {len(cls.templates)}, e.g. \"{cls.templates[0].format(count=count_phrase(cls.fixed_cycles or 3, True), arm='left')}\" |",
                   "", "| N | " + " | ".join(str(n) for n in range(1, 9)) + " |", "|---|" + "---|" * 8,
                   "| expert length (steps) | " + " | ".join(length_at(a, n) for n in range(1, 9)) + " |",
                   ""]
