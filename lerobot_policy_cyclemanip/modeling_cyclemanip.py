@@ -204,10 +204,7 @@ class CycleManipPolicy(PreTrainedPolicy):
             raise KeyError("this batch has no per-sample history: the cyclemanip policy trains on batches from "
                            "its own preprocessor (make_cyclemanip_pre_post_processors with the dataset's "
                            "metadata), which lerobot-train builds for --policy.type=cyclemanip")
-        high = self.model.encode_high(batch[c.high_overhead_key])
-        history = batch.get(c.history_key) if c.use_history else None
-        pad = batch.get(pad_key(c.history_key)) if c.use_history else None
-        cond, f_lh = self.model.condition(high, batch[c.recent_key], history, pad, batch.get("task"))
+        cond, f_lh = self._condition(self.model.encode_high(batch[c.high_overhead_key]), batch)
         diff_loss = self.model.diffusion_loss(cond, batch[ACTION], batch.get("action_is_pad"))
         loss = c.diffusion_loss_weight * diff_loss
         info = {"diffusion_loss": float(diff_loss.detach())}
@@ -225,21 +222,8 @@ class CycleManipPolicy(PreTrainedPolicy):
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """(B, n_action_steps, action_dim) from a batch in the training layout (histories attached)."""
         c = self.config
-        high = self.model.encode_high(batch[c.high_overhead_key])
-        cond, _ = self.model.condition(high, batch[c.recent_key], batch.get(c.history_key),
-                                       batch.get(pad_key(c.history_key)), batch.get("task"))
+        cond, _ = self._condition(self.model.encode_high(batch[c.high_overhead_key]), batch)
         return self.model.sample(cond, noise)[:, : c.n_action_steps]
-
-    @torch.no_grad()
-    def predict_progress(self, batch: dict[str, Tensor]) -> Tensor | None:
-        """(B, progress_bins) progress probabilities for a training-layout batch; None without the head."""
-        if self.model.progress_head is None:
-            return None
-        c = self.config
-        high = self.model.encode_high(batch[c.high_overhead_key])
-        _, f_lh = self.model.condition(high, batch[c.recent_key], batch.get(c.history_key),
-                                       batch.get(pad_key(c.history_key)), batch.get("task"))
-        return self.model.progress_head(f_lh).softmax(-1)
 
     @torch.no_grad()
     def current_progress(self) -> Tensor | None:
@@ -248,9 +232,7 @@ class CycleManipPolicy(PreTrainedPolicy):
         if self.model.progress_head is None or self._episode.frames == 0:
             return None
         c = self.config
-        inputs = self._episode_batch(self._last_tasks)
-        _, f_lh = self.model.condition(inputs["high"], inputs[c.recent_key], inputs.get(c.history_key),
-                                       inputs.get(pad_key(c.history_key)), inputs["task"])
+        _, f_lh = self._condition(*self._episode_batch(self._last_tasks))
         probs = self.model.progress_head(f_lh).softmax(-1)
         centres = (torch.arange(c.progress_bins, device=probs.device) + 0.5) / c.progress_bins
         return probs @ centres
@@ -266,18 +248,26 @@ class CycleManipPolicy(PreTrainedPolicy):
             ep.history.append(batch[c.history_key])
         ep.frames += 1
 
-    def _episode_batch(self, tasks) -> dict:
-        """The current decision's inputs in the training layout, from the remembered episode."""
+    def _condition(self, high_feats: Tensor, inputs: dict) -> tuple[Tensor, Tensor]:
+        """(UNet condition, f_lh) from encoded high-overhead frames and the rest of a training-layout batch."""
+        c = self.config
+        history = inputs.get(c.history_key) if c.use_history else None
+        pad = inputs.get(pad_key(c.history_key)) if c.use_history else None
+        return self.model.condition(high_feats, inputs[c.recent_key], history, pad, inputs.get("task"))
+
+    def _episode_batch(self, tasks) -> tuple[Tensor, dict]:
+        """The current decision's encoded high-overhead frames and the rest of its inputs in the training
+        layout, from the remembered episode."""
         c, ep = self.config, self._episode
         idx = history_indices(ep.frames, c.n_high_frames, c.high_sampling)
         recent = [ep.recent[0]] * (c.n_recent - len(ep.recent)) + ep.recent
-        out = {"high": torch.stack([ep.high[i] for i in idx], dim=1), c.recent_key: torch.stack(recent, dim=1),
-               "task": tasks}
+        high = torch.stack([ep.high[i] for i in idx], dim=1)
+        out = {c.recent_key: torch.stack(recent, dim=1), "task": tasks}
         if c.use_history:
             hist = torch.stack(list(reversed(ep.history)), dim=1)  # most recent first
             out[c.history_key] = hist
             out[pad_key(c.history_key)] = torch.zeros(hist.shape[:2], dtype=torch.bool, device=hist.device)
-        return out
+        return high, out
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
@@ -286,9 +276,7 @@ class CycleManipPolicy(PreTrainedPolicy):
         self._remember(batch)
         self._last_tasks = batch.get("task")
         if not self._actions:
-            inputs = self._episode_batch(batch.get("task"))
-            cond, _ = self.model.condition(inputs["high"], inputs[c.recent_key], inputs.get(c.history_key),
-                                           inputs.get(pad_key(c.history_key)), inputs["task"])
+            cond, _ = self._condition(*self._episode_batch(batch.get("task")))
             chunk = self.model.sample(cond, noise)[:, : c.n_action_steps]
             self._actions.extend(chunk.transpose(0, 1))
         return self._actions.popleft()

@@ -126,6 +126,12 @@ def test_ablation_configs_change_the_model(dataset):
     assert no_history.config.n_high_frames == 1 and no_history.config.n_recent == 1
     count = lambda p: sum(x.numel() for x in p.parameters())  # noqa: E731
     assert count(no_history) < count(no_progress) < count(full)
+    ds, no_language, pre, _ = build(dataset, language_encoder="none")
+    assert no_language.model.language_proj is None
+    batch = pre(collate(ds, [0, 50]))
+    batch.pop("task")  # without a text input the instruction is not needed
+    loss, _ = no_language.forward(batch)
+    assert torch.isfinite(loss)
 
 
 def test_bad_configs_are_clear_errors(dataset):
@@ -183,6 +189,13 @@ def test_lerobot_train_with_workers_resume_then_lerobot_eval(dataset, tmp_path):
         "--eval.batch_size=2", "--eval.use_async_envs=true", "--policy.device=cpu", f"--output_dir={ev}")
     info = json.loads((ev / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 2
+    # and with a synchronous vector env (batch 1)
+    ev_sync = tmp_path / "eval_sync"
+    run(BIN / "lerobot-eval", f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
+        "--env.type=cyclemanip", "--env.task=BottleShaking-v0", "--env.obs_type=point_cloud",
+        "--env.image_size=64", "--env.n_points=256", "--env.episode_length=10", "--eval.n_episodes=1",
+        "--eval.batch_size=1", "--eval.use_async_envs=false", "--policy.device=cpu", f"--output_dir={ev_sync}")
+    assert json.loads((ev_sync / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
     # the same through `cyclemanip eval`: lerobot-eval's flags, plus the cycle metrics it cannot report
     cm = tmp_path / "cm_eval"
     run(BIN / "cyclemanip", "eval", f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
