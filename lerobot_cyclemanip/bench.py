@@ -69,13 +69,17 @@ PRESETS = {
                                "--policy.spatial_softmax_num_keypoints=8"],
                     act=[*_ACT_COMMON, "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
                          "--policy.n_encoder_layers=1", "--policy.n_vae_encoder_layers=1", "--policy.latent_dim=8"]),
-    "cpu": Preset(demos=80, steps=8000, batch_size=32, eval_episodes=40, image_size=96, n_points=1024,
-                  save_freq=2000,
-                  cyclemanip=["--policy.preset=cpu"],
-                  diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[64,128,256]",
+    # Sized to the budget (about 2 h on 2 cores for 2 tasks x 5 methods, docs/results.md): one step
+    # costs ~0.25 s for cyclemanip, ~1 s for diffusion (LeRobot's loader: ~40 ms/sample) and ~0.5 s for act at
+    # batch 16 and 64 px, so the step budget is small; warm-up and ACT's learning rate are scaled to it.
+    "cpu": Preset(demos=64, steps=800, batch_size=16, eval_episodes=24, image_size=64, n_points=512,
+                  eval_batch=8, save_freq=400,
+                  cyclemanip=["--policy.preset=cpu", "--policy.scheduler_warmup_steps=100"],
+                  diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[64,128,256]", "--policy.scheduler_warmup_steps=100",
                              "--policy.diffusion_step_embed_dim=32", "--policy.spatial_softmax_num_keypoints=16"],
                   act=[*_ACT_COMMON, "--policy.dim_model=128", "--policy.n_heads=4", "--policy.dim_feedforward=512",
-                       "--policy.n_encoder_layers=2", "--policy.n_vae_encoder_layers=2"]),
+                       "--policy.n_encoder_layers=2", "--policy.n_vae_encoder_layers=2", "--policy.optimizer_lr=1e-4",
+                       "--policy.optimizer_lr_backbone=1e-4"]),
     "paper": Preset(demos=200, steps=100_000, batch_size=128, eval_episodes=100, save_freq=20_000,
                     diffusion=[*_DIFFUSION_COMMON], act=[*_ACT_COMMON]),
 }

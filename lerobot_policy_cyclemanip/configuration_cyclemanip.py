@@ -146,8 +146,10 @@ class CycleManipConfig(DiffusionConfig):
         return None
 
     @property
-    def action_delta_indices(self) -> list:
-        return list(range(self.horizon))
+    def action_delta_indices(self) -> None:
+        # The action chunk (frames t..t+horizon-1) is attached by the same preprocessor step, from memory:
+        # LeRobot's delta query costs ~17 ms per sample on a 2-core CPU (history_store.py).
+        return None
 
     @property
     def uses_image_history(self) -> bool:

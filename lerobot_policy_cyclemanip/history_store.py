@@ -6,6 +6,10 @@ sample's own episode start, and K high-overhead frames whose positions depend on
 the sample is (`history_indices`). So the policy's preprocessor (processor_cyclemanip.CycleManipHistoryStep)
 looks the history up here from each training sample's `index`, which LeRobot's batches keep.
 
+The action chunk (the next `horizon` actions) comes from here too: LeRobot's loader answers a delta query
+through HF datasets' per-column indexing, about 17 ms per sample and key on this CPU, which made the loader,
+not the model, the cost of a training step; a numpy gather is microseconds.
+
 The low-dim columns (and the point clouds, trimmed to the points and channels the policy uses) are read
 once into memory with pyarrow: about 12 B/frame/dim, e.g. 60 MB for 20k frames of 256-point xyz clouds.
 Image history is decoded from the dataset's videos on demand with LeRobot's own decoder.
@@ -36,7 +40,7 @@ class EpisodeHistoryStore:
     """Columns of one LeRobotDataset (v3) in memory, indexed by the global frame `index`."""
 
     def __init__(self, root: str | Path, history_key: str, recent_key: str, high_key: str | None,
-                 num_points: int = 1024, point_channels: int = 3):
+                 num_points: int = 1024, point_channels: int = 3, action_key: str | None = None):
         self.root = Path(root)
         files = sorted((self.root / "data").glob("*/*.parquet"))
         if not files:
@@ -44,7 +48,7 @@ class EpisodeHistoryStore:
                 f"the cyclemanip policy reads its training history from the dataset at {self.root}, but there "
                 "is no data/*/*.parquet there. Was the dataset moved? Train with --dataset.root pointing at it "
                 "(or, when resuming, fix `dataset_root` in the checkpoint's policy_preprocessor.json).")
-        keys = [k for k in dict.fromkeys([history_key, recent_key, high_key]) if k]
+        keys = [k for k in dict.fromkeys([history_key, recent_key, high_key, action_key]) if k]
         schema = pq.read_schema(files[0])
         missing = [k for k in keys if k not in schema.names]
         if missing:
@@ -60,8 +64,8 @@ class EpisodeHistoryStore:
         self.episode_start = np.arange(len(index)) - self.frame_index
         _, inverse, counts = np.unique(episode, return_inverse=True, return_counts=True)
         self.episode_length = counts[inverse]
-        self.columns = {k: _column_to_numpy(table, k)[order] for k in (history_key, recent_key)}
-        self.history_key, self.recent_key = history_key, recent_key
+        self.columns = {k: _column_to_numpy(table, k)[order] for k in (history_key, recent_key, action_key) if k}
+        self.history_key, self.recent_key, self.action_key = history_key, recent_key, action_key
         self.points = None
         if high_key is not None:  # a point-cloud column; images come from VideoHistory
             flat = _column_to_numpy(table, high_key)[order]
@@ -95,6 +99,13 @@ class EpisodeHistoryStore:
         offsets = np.arange(-(n_recent - 1), 1)
         rows = np.maximum(index[:, None] + offsets[None, :], self.episode_start[index][:, None])
         return self.columns[self.recent_key][rows]
+
+    def action_chunk(self, index: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+        """(B, H, A) the actions at frames t..t+H-1 and the (B, H) pad mask; past the episode end the last
+        action repeats and is marked as padding, as LeRobot pads its delta frames."""
+        ahead = index[:, None] + np.arange(horizon)[None, :]
+        last = (self.episode_start[index] + self.episode_length[index] - 1)[:, None]
+        return self.columns[self.action_key][np.minimum(ahead, last)], ahead > last
 
     def high_rows(self, index: np.ndarray, k: int, strategy: str) -> np.ndarray:
         """(B, K) global rows of the high-overhead frames each sample's policy would look at."""

@@ -12,6 +12,7 @@ holds the current frame of every key plus each sample's global `index`; the step
     recent_key         (B, D)        -> (B, R, D)   the last R frames, oldest first
     high_overhead_key  (B, N, C) or (B, C, H, W)
                                      -> (B, K, ...) the K frames `history_indices(t, K)` of the sample's episode
+    action             (B, A)        -> (B, H, A)   the next H = horizon actions, with `action_is_pad` (B, H)
 and adds `progress_label` (B,), floor(10 (c + 1) / T). It runs in the training process after the
 DataLoader, so it works with any `--num_workers`, and it is stateless (its config names the dataset), so
 `--resume=true` reloads it from the checkpoint like any other step. At inference there is no `index` in
@@ -32,6 +33,7 @@ from lerobot.processor.factory import (
     make_default_policy_processor_steps,
     make_policy_processor_pipelines,
 )
+from lerobot.utils.constants import ACTION
 
 from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig
 from lerobot_policy_cyclemanip.history_store import EpisodeHistoryStore, VideoHistory
@@ -62,6 +64,7 @@ class CycleManipHistoryStep(ProcessorStep):
     num_points: int = 1024
     point_channels: int = 3
     progress_bins: int = 10
+    horizon: int = 0  # > 0: also attach the action chunk (the config asks the loader for the current frame only)
 
     def __post_init__(self):
         self._store: EpisodeHistoryStore | None = None
@@ -75,13 +78,15 @@ class CycleManipHistoryStep(ProcessorStep):
                    use_history=config.use_history, n_high_frames=config.n_high_frames,
                    high_sampling=config.high_sampling, max_history=config.max_history,
                    n_recent=config.n_recent, num_points=config.num_points,
-                   point_channels=6 if config.use_pc_color else 3, progress_bins=config.progress_bins)
+                   point_channels=6 if config.use_pc_color else 3, progress_bins=config.progress_bins,
+                   horizon=config.horizon)
 
     def store(self) -> EpisodeHistoryStore:
         if self._store is None:
             self._store = EpisodeHistoryStore(
                 self.dataset_root, self.history_key, self.recent_key,
-                None if self.high_is_image else self.high_overhead_key, self.num_points, self.point_channels)
+                None if self.high_is_image else self.high_overhead_key, self.num_points, self.point_channels,
+                ACTION if self.horizon > 0 else None)
             if self.high_is_image:
                 self._video = VideoHistory(self.dataset_root, self.repo_id or "local/dataset",
                                            self.high_overhead_key)
@@ -108,6 +113,10 @@ class CycleManipHistoryStep(ProcessorStep):
             obs[self.high_overhead_key] = torch.from_numpy(store.points[rows])
         comp[PROGRESS_LABEL] = torch.from_numpy(store.progress(index, self.progress_bins))
         new = dict(transition)
+        if self.horizon > 0:
+            chunk, chunk_pad = store.action_chunk(index, self.horizon)
+            new[TransitionKey.ACTION] = torch.from_numpy(chunk)
+            comp["action_is_pad"] = torch.from_numpy(chunk_pad)
         new[TransitionKey.OBSERVATION] = obs
         new[TransitionKey.COMPLEMENTARY_DATA] = comp
         return new

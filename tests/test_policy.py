@@ -45,11 +45,14 @@ def tiny_config(**overrides):
 
 def build(dataset, **overrides):
     """Policy + processors exactly as lerobot-train makes them (make_policy, then the processor factory)."""
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+    from lerobot.datasets.factory import resolve_delta_timestamps
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
     from lerobot.policies.factory import make_policy, make_pre_post_processors
 
     cfg = tiny_config(**overrides)
-    ds = LeRobotDataset(REPO, root=dataset, delta_timestamps={"action": [i / 20 for i in range(cfg.horizon)]})
+    meta = LeRobotDatasetMetadata(REPO, root=dataset)
+    ds = LeRobotDataset(REPO, root=dataset, delta_timestamps=resolve_delta_timestamps(cfg, meta))
     policy = make_policy(cfg, ds_meta=ds.meta)
     pre, post = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
     return ds, policy, pre, post
@@ -92,6 +95,13 @@ def test_history_step_attaches_each_samples_own_history(dataset):
             torch.testing.assert_close(batch["observation.state"][b, r],
                                        plain[max(starts[ep], idx - 5 + r)]["observation.state"])
         assert int(batch["progress_label"][b]) == int(progress_bins(c, ends[ep] - starts[ep]))
+    # the action chunk equals LeRobot's own delta query (last action repeated and padded past the end),
+    # min/max normalised as the normaliser does
+    chunked = LeRobotDataset(REPO, root=dataset, delta_timestamps={"action": [i / 20 for i in range(8)]})
+    reference = collate(chunked, picks)
+    lo, hi = (torch.as_tensor(ds.meta.stats["action"][k], dtype=torch.float32) for k in ("min", "max"))
+    torch.testing.assert_close(batch["action"], (reference["action"] - lo) / (hi - lo + 1e-8) * 2 - 1)
+    assert torch.equal(batch["action_is_pad"], reference["action_is_pad"]) and batch["action_is_pad"][2, 1:].all()
     # at the episode start everything the policy sees is frame 0
     assert torch.all(clouds[0] == clouds[0, :1])
     assert torch.allclose(batch["observation.state"][0], batch["observation.state"][0, :1].expand(6, -1))
