@@ -9,7 +9,7 @@ from gym_cyclemanip.counting import (
     principal_projection,
     summarize,
 )
-from gym_cyclemanip.tasks.bottle_shaking import shake_peaks
+from gym_cyclemanip.tasks.bottle_shaking import HeldTiltShakes, shake_peaks
 
 
 def feed(counter, pattern, heights=None, allowed=True):
@@ -75,6 +75,23 @@ def test_shake_peaks_either_polarity(one_sided):
     axis_xy = np.stack([0.0 * swing, 0.47 * swing], axis=1)
     assert len(shake_peaks(axis_xy)) == 8
     assert len(shake_peaks(-axis_xy)) == 8
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_online_shake_counter_matches_the_batch_count_after_every_sample(seed):
+    """The env's online counter (running-sum principal direction) gives the same count as shake_peaks over
+    the whole series at every step, on shakes along a random direction with tremor, a one- or two-sided
+    swing, and a drift; it also grows past its initial buffer."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(400)
+    swing = np.clip(np.sin(2 * np.pi * t / rng.uniform(12, 20)), -rng.uniform(0, 1), 1) * rng.uniform(0.2, 0.4)
+    direction = np.array([np.cos(a := rng.uniform(0, np.pi)), np.sin(a)])
+    axis_xy = np.outer(swing, direction) + np.outer(t / 4000, direction[::-1]) + rng.normal(0, 0.005, (400, 2))
+    online = HeldTiltShakes()
+    for k, xy in enumerate(axis_xy):
+        online.add(np.array([*xy, 0.9]), step=10 + k)
+        assert len(online.peaks) == len(shake_peaks(axis_xy[: k + 1])), k
+    assert len(online.cycle_steps) > 15 and all(s >= 10 for s in online.cycle_steps)
 
 
 def test_summarize_matches_the_paper_metrics():

@@ -76,9 +76,7 @@ class BottleShaking(CyclicTask):
         adr = self.wc.model.jnt_qposadr[self.wc.model.joint("bottle_free").id]
         d.qpos[adr:adr + 3] = [*self.xy, TABLE_Z + self.height / 2]
         d.qpos[adr + 3:adr + 7] = [np.cos(self.yaw / 2), 0, 0, np.sin(self.yaw / 2)]
-        self._axis_xy: list[np.ndarray] = []
-        self._sample_steps: list[int] = []  # control step of each sample
-        self._peaks: list[int] = []
+        self.shakes = HeldTiltShakes()
 
     # ---- detector ----------------------------------------------------------------------------
     def detector_control_step(self, step: int) -> None:
@@ -86,14 +84,11 @@ class BottleShaking(CyclicTask):
         # not shaking, and a fall would otherwise dominate the signal's principal direction.
         if not self.held:
             return
-        axis = self.wc.data.xmat[self.object_id].reshape(3, 3)[:, 2]
-        self._axis_xy.append(axis[:2].copy())
-        self._sample_steps.append(step)
-        self._peaks = shake_peaks(np.array(self._axis_xy))
+        self.shakes.add(self.wc.data.xmat[self.object_id].reshape(3, 3)[:, 2], step)
 
     @property
     def cycle_steps(self) -> list[int]:
-        return [self._sample_steps[p] for p in self._peaks]
+        return self.shakes.cycle_steps
 
     def object_is_placed(self) -> tuple[bool, str]:
         axis_z = self.wc.data.xmat[self.object_id].reshape(3, 3)[2, 2]
@@ -124,15 +119,52 @@ class BottleShaking(CyclicTask):
         return segs + self.put_back_segments(wp, "grasp", 16)
 
 
-def shake_peaks(axis_xy: np.ndarray) -> list[int]:
+def shake_peaks(axis_xy: np.ndarray, direction: np.ndarray | None = None) -> list[int]:
     """Indices of counted shakes in a (T, 2) series of the bottle axis' horizontal components.
 
-    The principal projection has an arbitrary sign, so both polarities are counted and the larger
-    is kept: a two-sided swing gives N either way, a one-sided swing gives N one way and N - 1 the other.
+    The series is projected on `direction` (default: its principal direction). That direction has an
+    arbitrary sign, so both polarities are counted and the larger is kept: a two-sided swing gives N
+    either way, a one-sided swing gives N one way and N - 1 the other.
     """
     if len(axis_xy) < 3:
         return []
-    s = principal_projection(axis_xy)
+    s = principal_projection(axis_xy) if direction is None else (axis_xy - axis_xy.mean(axis=0)) @ direction
     counter = PeakCounter(prominence=SHAKE_PROMINENCE, min_distance=3)
     up, down = counter.peaks(s), counter.peaks(-s)
     return list(up if up.size >= down.size else down)
+
+
+class HeldTiltShakes:
+    """Shakes of a held vessel (bottle, flask), counted online: after every sample, the same answer as
+    `shake_peaks` over the whole series so far.
+
+    Rebuilding the series from a list and taking its SVD at every control step was most of the detector's
+    cost (~0.15 ms a step); here the series lives in a growing array and the principal direction comes from
+    running sums (the top eigenvector of the 2 x 2 covariance), so only the peak search reruns.
+    """
+
+    def __init__(self):
+        self._xy = np.empty((256, 2))
+        self._n = 0
+        self._sum = np.zeros(2)
+        self._outer = np.zeros((2, 2))
+        self.sample_steps: list[int] = []  # control step of each sample
+        self.peaks: list[int] = []
+
+    def add(self, axis: np.ndarray, step: int) -> None:
+        """One sample: the vessel's long axis (world frame; only its horizontal part is used)."""
+        if self._n == len(self._xy):
+            self._xy = np.concatenate([self._xy, np.empty_like(self._xy)])
+        xy = self._xy[self._n]
+        xy[:] = axis[:2]
+        self._n += 1
+        self._sum += xy
+        self._outer += np.outer(xy, xy)
+        self.sample_steps.append(step)
+        mean = self._sum / self._n
+        _, vectors = np.linalg.eigh(self._outer / self._n - np.outer(mean, mean))
+        self.peaks = shake_peaks(self._xy[:self._n], vectors[:, -1])
+
+    @property
+    def cycle_steps(self) -> list[int]:
+        return [self.sample_steps[p] for p in self.peaks]

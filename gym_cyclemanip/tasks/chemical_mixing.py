@@ -9,7 +9,7 @@ One cycle is one shake: the flask tips sideways (a 20-degree roll about the clam
 rising, then swings back upright while coming down, as in bottle shaking. It is counted the same way,
 from the held flask's pose only: the horizontal part of its axis, projected on its principal
 direction, gives a signed tilt whose peaks with prominence >= SHAKE_PROMINENCE (about 7 degrees of
-swing) are the shakes (`bottle_shaking.shake_peaks`); the drops never tilt it.
+swing) are the shakes (`bottle_shaking.HeldTiltShakes`); the drops never tilt it.
 
 A drop is a dip of the held dropper's tip to within DROP_LOW above the flask's mouth, over the mouth
 (within its radius), re-armed only once the tip has risen above DROP_REARM; the counter is a hysteresis
@@ -28,7 +28,7 @@ from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import GRIPPER_MAX, WORLD_CONAFFINITY, WORLD_CONTYPE
 from gym_cyclemanip.scene import TABLE_Z
 from gym_cyclemanip.tasks.base import CyclicTask
-from gym_cyclemanip.tasks.bottle_shaking import shake_peaks
+from gym_cyclemanip.tasks.bottle_shaking import HeldTiltShakes
 from gym_cyclemanip.workcell import home_joint_vector
 
 DROPS = 3  # the recipe: every episode adds exactly three drops
@@ -161,9 +161,7 @@ class ChemicalMixing(CyclicTask):
             d.qpos[adr:adr + 3] = [*xy, TABLE_Z]
             d.qpos[adr + 3:adr + 7] = [1, 0, 0, 0]
         self.dropper_id = m.body("dropper").id
-        self._axis_xy: list[np.ndarray] = []
-        self._sample_steps: list[int] = []
-        self._peaks: list[int] = []
+        self.shakes = HeldTiltShakes()
         self.drop_steps: list[int] = []
         self._drop_armed = True
 
@@ -186,14 +184,11 @@ class ChemicalMixing(CyclicTask):
             self._drop_armed = False
         # Shakes: only while the flask is held (as for the bottle: what follows a release is not shaking).
         if self.held:
-            axis = self.wc.data.xmat[self.object_id].reshape(3, 3)[:, 2]
-            self._axis_xy.append(axis[:2].copy())
-            self._sample_steps.append(step)
-            self._peaks = shake_peaks(np.array(self._axis_xy))
+            self.shakes.add(self.wc.data.xmat[self.object_id].reshape(3, 3)[:, 2], step)
 
     @property
     def cycle_steps(self) -> list[int]:
-        return [self._sample_steps[p] for p in self._peaks]
+        return self.shakes.cycle_steps
 
     def object_is_placed(self) -> tuple[bool, str]:
         if len(self.drop_steps) != DROPS:
