@@ -1,5 +1,5 @@
 """The simulated twins end to end, the way a user runs the real robots: `lerobot-record` with
-`bi_piper_sim` + `gello_sim`, `cyclemanip annotate`, stock `lerobot-train` on the result, `lerobot-rollout`
+`bi_piper_sim` + `gello_sim`, `lerobot-teleoperate`, `cyclemanip annotate`, stock `lerobot-train` on the result, `lerobot-rollout`
 of the trained policy on the twin, and a hardware loss in the middle of a recording."""
 
 import json
@@ -206,6 +206,18 @@ def test_lerobot_replay_of_a_recorded_episode_repeats_the_demonstration(recorded
              "--dataset.repo_id=local/twin", f"--dataset.root={recorded}", "--dataset.episode=0",
              "--dataset.fps=20", "--play_sounds=false"], cwd=tmp_path)
     assert "replay BiPiperSim: scene episode 0: counted 1/1 cycles, success=True" in p.stdout + p.stderr
+
+
+def test_lerobot_teleoperate_drives_the_twin_from_the_simulated_leader(tmp_path):
+    """`lerobot-teleoperate` with our robot and teleoperator: the leader performs one demonstration of two
+    shakes while the loop runs (no recording), and the twin's evaluator counts both and the end condition."""
+    p = run([BIN / "lerobot-teleoperate", "--robot.type=bi_piper_sim", "--robot.id=tele",
+             "--robot.task=bottle_shaking", "--robot.target_cycles=2", "--robot.image_size=0",
+             "--teleop.type=gello_sim", "--fps=20", "--teleop_time_s=14", "--display_data=false"], cwd=tmp_path)
+    log = p.stdout + p.stderr
+    assert "tele BiPiperSim: scene episode 0: counted 2/2 cycles, success=True" in log, log[-3000:]
+    commands = int(re.search(r"tele BiPiperSim disconnected after (\d+) commands", log).group(1))
+    assert 157 <= commands <= 14 * 20 + 5  # the expert's 157 steps at N = 2 fit in the 14 s loop
 
 
 def test_hardware_lost_mid_recording_keeps_the_saved_episodes(tmp_path):
