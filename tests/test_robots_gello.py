@@ -4,10 +4,12 @@ simulated chain of XL330 servos speaking protocol 2.0 on a pseudo-terminal
 Piper joint targets, with the cycle key pressed over UDP. What this does not cover: a physical Gello's
 horn mounting, and USB latency."""
 
+import base64
 import json
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -29,10 +31,48 @@ BIN = Path(sys.executable).parent
 POSE = {1: 1000, 2: 2100, 3: 3000, 4: 2048, 5: 1500, 6: 2600, 7: 1800}  # encoders at the calibration pose
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+def free_port(kind=socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+class CameraServer:
+    """A remote camera as LeRobot's ZMQ camera expects one (JSON messages with a base64 JPEG per camera,
+    published at `fps`), showing a fixed test pattern: the left half dark, the right half bright."""
+
+    LEFT, RIGHT = 40, 200
+
+    def __init__(self, name="front", width=64, height=48, fps=30):
+        import cv2
+        import zmq
+
+        frame = np.full((height, width, 3), self.LEFT, np.uint8)
+        frame[:, width // 2:] = self.RIGHT
+        self.jpeg = base64.b64encode(cv2.imencode(".jpg", frame)[1].tobytes()).decode()
+        self.name, self.fps, self.sent = name, fps, 0
+        self.port = free_port(socket.SOCK_STREAM)
+        self.context = zmq.Context()
+        self.socket = self.context.socket(zmq.PUB)
+        self.socket.bind(f"tcp://127.0.0.1:{self.port}")
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._publish, daemon=True)
+
+    def _publish(self):
+        while not self._stop.wait(1 / self.fps):
+            self.socket.send_string(json.dumps({"timestamps": {self.name: time.time()},
+                                                "images": {self.name: self.jpeg}}))
+            self.sent += 1
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.socket.close()
+        self.context.term()
 
 
 def test_protocol_helpers_match_the_documented_examples():
@@ -202,7 +242,9 @@ def test_lerobot_record_with_gello_and_piper_follower_on_simulated_hardware(tmp_
     """The real-robot recording stack end to end, with only the hardware simulated: lerobot-record with
     `piper_follower` (real piper-sdk, its CAN frames on python-can's cross-process udp_multicast bus,
     answered by a simulated Piper in this process) and `gello` (LeRobot's Dynamixel bus on a simulated
-    servo chain). Afterwards the arm was parked and disabled.
+    servo chain) and a camera through LeRobot's camera configs (`--robot.cameras`, LeRobot's ZMQ camera
+    reading a test-pattern server: an OpenCV camera needs a /dev/video device, which this machine lacks;
+    OpenCV and RealSense configs go through the same field). Afterwards the arm was parked and disabled.
 
     One arm only: python-can's udp_multicast buses share one UDP port, and Linux delivers every group's
     datagrams to every socket on that port, so two simulated arms would hear each other. The simulated
@@ -210,13 +252,15 @@ def test_lerobot_record_with_gello_and_piper_follower_on_simulated_hardware(tmp_
     its frames starve the servo chain's replies on a loaded 2-core machine."""
     pytest.importorskip("piper_sdk")
     pytest.importorskip("msgpack")  # python-can's udp_multicast interface needs it
+    pytest.importorskip("zmq")  # LeRobot's ZMQ camera
     from gym_cyclemanip.workcell import HOME_ARM_Q
     from lerobot_cyclemanip.robots.piper_can_sim import SimulatedPiper
 
     group = f"239.74.{np.random.randint(1, 250)}.{np.random.randint(1, 250)}"
     pose = "[" + ",".join(f"{v:g}" for v in np.rad2deg(HOME_ARM_Q).round(1)) + "]"
     with SimulatedDynamixelChain({i: "xl330-m288" for i in range(1, 8)}) as leader, \
-            SimulatedPiper(group, interface="udp_multicast", rate_hz=50, start_q=HOME_ARM_Q) as arm:
+            SimulatedPiper(group, interface="udp_multicast", rate_hz=50, start_q=HOME_ARM_Q) as arm, \
+            CameraServer() as camera:
         for i in range(1, 8):
             leader.move(i, 2048)
         calibrate_with_lerobot([leader], tmp_path / "cal", f"--teleop.calibration_pose_deg={pose}")
@@ -225,6 +269,8 @@ def test_lerobot_record_with_gello_and_piper_follower_on_simulated_hardware(tmp_
         proc = subprocess.Popen(
             [str(BIN / "lerobot-record"), "--robot.type=piper_follower", "--robot.id=piper",
              "--robot.can_interface=udp_multicast", f"--robot.can_port={group}", "--robot.max_relative_target=0.3",
+             "--robot.cameras={front: {type: zmq, server_address: 127.0.0.1, port: %d, camera_name: front, "
+             "width: 64, height: 48, fps: 30}}" % camera.port,
              "--teleop.type=gello", f"--teleop.port={leader.port}", "--teleop.id=leader",
              f"--teleop.calibration_dir={tmp_path / 'cal'}", "--teleop.cycle_key=null",
              f"--teleop.cycle_udp_port={port}", "--dataset.repo_id=local/piper", f"--dataset.root={root}",
@@ -254,3 +300,10 @@ def test_lerobot_record_with_gello_and_piper_follower_on_simulated_hardware(tmp_
     assert state[-1, 0] == pytest.approx(action[-1, 0], abs=0.02)  # the arm got there over CAN
     assert state[0, 0] == pytest.approx(HOME_ARM_Q[0], abs=0.01)
     assert action[0, -1] == 0 and action[-1, -1] == 1  # cycle.marks
+    # every frame holds the camera's picture, in the camera's own resolution
+    assert tuple(ds.features["observation.images.front"]["shape"]) == (48, 64, 3)
+    for i in (0, len(ds) - 1):
+        image = ds[i]["observation.images.front"] * 255  # (3, H, W)
+        assert image.shape == (3, 48, 64)
+        assert abs(float(image[:, :, :28].mean()) - CameraServer.LEFT) < 8
+        assert abs(float(image[:, :, 36:].mean()) - CameraServer.RIGHT) < 8
