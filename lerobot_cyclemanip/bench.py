@@ -230,18 +230,39 @@ def select_action_latency_ms(ckpt: Path, root: Path, calls: int = 60) -> float:
 
 
 # ---- the report ---------------------------------------------------------------------------------------------
+OUTCOMES = ("success", "never handled the object", "too few cycles", "too many cycles",
+            "right count, end condition not met")
+
+
+def outcome(report: dict) -> str:
+    """Why an evaluation episode failed, in the terms the paper asks about: not grasping, or counting wrong."""
+    if report["success"]:
+        return "success"
+    if not report.get("details", {}).get("lifted", True):
+        return "never handled the object"
+    if report["counted_cycles"] < report["target_cycles"]:
+        return "too few cycles"
+    if report["counted_cycles"] > report["target_cycles"]:
+        return "too many cycles"
+    return "right count, end condition not met"
+
+
 def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: str, preset: Preset,
                   efficiency: dict) -> list[dict]:
     rows = []
+    from lerobot_cyclemanip.evaluate import load_reports
+
     for task in tasks:
         for method in methods:
             m = json.loads((out / "eval" / task / method / "cycle_metrics.json").read_text())
+            reports = load_reports(out / "eval" / task / method / "cycle_reports.jsonl")
+            outcomes = {k: sum(outcome(r) == k for r in reports) for k in OUTCOMES}
             rows.append({"task": task, "method": method, "success_rate": m["overall"]["success_rate"],
                          "cycle_deviation": m["overall"]["cycle_deviation"],
                          "exact_count_rate": m["overall"]["exact_count_rate"], "episodes": m["overall"]["episodes"],
                          "seeds": [min(m["seeds"]), max(m["seeds"])], "training_steps": preset.steps,
                          "demonstrations": preset.demos, "uses_instruction": USES_LANGUAGE[method],
-                         "per_n": m["per_n"], "failures": m["failures"]})
+                         "per_n": m["per_n"], "failures": m["failures"], "outcomes": outcomes})
     (out / "results.json").write_text(json.dumps(rows, indent=2))
     lines = [f"# cyclemanip bench, preset `{preset_name}`", "",
              f"{preset.demos} demonstrations per task (N = 1..8 evenly), {preset.steps} training steps at batch "
@@ -254,6 +275,10 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
         lines.append(f"| {r['task']} | {r['method']} | {r['success_rate']:.1f} | {r['cycle_deviation']:.2f} | "
                      f"{r['exact_count_rate']:.1f} | {r['episodes']} | "
                      f"{'yes' if r['uses_instruction'] else 'no: a stock LeRobot policy without a text input'} |")
+    lines += ["", "Outcome of every evaluation episode (the object counts as handled once held and lifted 3 cm):", "",
+              "| task | method | " + " | ".join(OUTCOMES) + " |", "|---|---|" + "---|" * len(OUTCOMES)]
+    for r in rows:
+        lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(str(r["outcomes"][k]) for k in OUTCOMES) + " |")
     (out / "results.md").write_text("\n".join(lines) + "\n")
 
     base = efficiency.get("diffusion")

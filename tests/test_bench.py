@@ -26,7 +26,9 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     for r in rows:
         assert r["episodes"] == 2 and r["training_steps"] == 4 and 0 <= r["success_rate"] <= 100
         assert r["cycle_deviation"] >= 0 and sorted(r["per_n"]) == ["1", "2"]
+        assert sum(r["outcomes"].values()) == r["episodes"]
     assert "| bottle_shaking | diffusion |" in (out / "results.md").read_text()
+    assert "| never handled the object |" in (out / "results.md").read_text()
     eff = json.loads((out / "efficiency.json").read_text())
     assert set(eff) == {"cyclemanip", "diffusion"} and all(e["select_action_ms"] > 0 for e in eff.values())
     assert all(e["params"] and e["peak_rss_mb"] > 0 for e in eff.values())
@@ -50,3 +52,16 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     third = subprocess.run([str(BIN / "cyclemanip"), "bench", "--tasks", "bottle_shaking", "--preset", "cpu",
                             "--out", str(out)], capture_output=True, text=True)
     assert third.returncode != 0 and "other settings" in third.stderr
+
+
+def test_outcomes_separate_grasping_from_counting():
+    from lerobot_cyclemanip.bench import outcome
+
+    def report(counted, success=False, lifted=True):
+        return {"target_cycles": 3, "counted_cycles": counted, "success": success, "details": {"lifted": lifted}}
+
+    assert outcome(report(3, success=True)) == "success"
+    assert outcome(report(0, lifted=False)) == "never handled the object"
+    assert outcome(report(2)) == "too few cycles"
+    assert outcome(report(5)) == "too many cycles"
+    assert outcome(report(3)) == "right count, end condition not met"
