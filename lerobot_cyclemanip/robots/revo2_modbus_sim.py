@@ -10,14 +10,12 @@ The simulated fingers move toward their targets at a rate set by the commanded s
 
 from __future__ import annotations
 
-import os
-import select
 import struct
 import threading
-import time
-import tty
 
 import numpy as np
+
+from lerobot_cyclemanip.pty_device import PtyDevice
 
 TARGETS, STATUS, UNIT_MODE = 1022, 2000, 937
 FULL_SPEED_PER_S = 2000.0  # units of 0..1000 per second at speed 1000 (a full close in 0.5 s)
@@ -32,59 +30,31 @@ def crc_modbus(data: bytes) -> int:
     return crc
 
 
-class SimulatedRevo2:
+class SimulatedRevo2(PtyDevice):
+    """Open `hand.port` as the hand's RS-485 port."""
+
     def __init__(self, slave_id: int = 0x7E, rate_hz: float = 100.0):
-        self.slave_id, self.rate_hz = slave_id, rate_hz
+        super().__init__("sim-revo2")
+        self.slave_id, self.poll_s = slave_id, 1.0 / rate_hz
         self.holding: dict[int, int] = {}
         self.position = np.zeros(6)  # 0..1000
         self.target = np.zeros(6)
         self.speed = np.full(6, 1000.0)
         self.requests: list[tuple] = []
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self.port = os.ttyname(self._slave)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True, name="sim-revo2")
         self._lock = threading.Lock()
 
-    def start(self) -> SimulatedRevo2:
-        self._thread.start()
-        return self
+    def tick(self, dt: float) -> None:
+        with self._lock:
+            step = FULL_SPEED_PER_S * (self.speed / 1000.0) * dt
+            self.position += np.clip(self.target - self.position, -step, step)
 
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2)
-        os.close(self._master)
-        os.close(self._slave)
-
-    def __enter__(self):
-        return self.start()
-
-    def __exit__(self, *exc):
-        self.stop()
-
-    def _run(self) -> None:
-        buf, last = bytearray(), time.perf_counter()
-        while not self._stop.is_set():
-            ready, _, _ = select.select([self._master], [], [], 1.0 / self.rate_hz)
-            now = time.perf_counter()
-            with self._lock:
-                step = FULL_SPEED_PER_S * (self.speed / 1000.0) * (now - last)
-                self.position += np.clip(self.target - self.position, -step, step)
-            last = now
-            if not ready:
-                continue
-            try:
-                buf += os.read(self._master, 1024)
-            except OSError:
-                continue
-            while True:
-                frame = self._take_frame(buf)
-                if frame is None:
-                    break
-                reply = self._handle(frame)
-                if reply is not None:
-                    os.write(self._master, reply + struct.pack("<H", crc_modbus(reply)))
+    def answer(self, buf: bytearray) -> list[bytes]:
+        replies = []
+        while (frame := self._take_frame(buf)) is not None:
+            reply = self._handle(frame)
+            if reply is not None:
+                replies.append(reply + struct.pack("<H", crc_modbus(reply)))
+        return replies
 
     @staticmethod
     def _take_frame(buf: bytearray) -> bytes | None:

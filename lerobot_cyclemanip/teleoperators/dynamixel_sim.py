@@ -12,11 +12,9 @@ here exactly as it does on real XL330s.
 
 from __future__ import annotations
 
-import os
-import select
 import struct
-import threading
-import tty
+
+from lerobot_cyclemanip.pty_device import PtyDevice
 
 HEADER = b"\xff\xff\xfd\x00"
 BROADCAST = 0xFE
@@ -90,68 +88,38 @@ class Servo:
         self.memory[addr:addr + len(data)] = data
 
 
-class SimulatedDynamixelChain:
+class SimulatedDynamixelChain(PtyDevice):
     """Servos on one pseudo-terminal: open `chain.port` as the serial port of the leader arm."""
 
     def __init__(self, servos: dict[int, str]):
+        super().__init__("sim-dynamixel")
         self.servos = {i: Servo(i, model) for i, model in servos.items()}
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)
-        self.port = os.ttyname(self._slave)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True, name="sim-dynamixel")
-        self._buf = bytearray()
-
-    def start(self) -> SimulatedDynamixelChain:
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=2)
-        os.close(self._master)
-        os.close(self._slave)
-
-    def __enter__(self):
-        return self.start()
-
-    def __exit__(self, *exc):
-        self.stop()
 
     def move(self, servo_id: int, encoder: int) -> None:
         """Turn a servo's horn by hand to an absolute encoder position."""
         self.servos[servo_id].encoder = int(encoder)
 
     # ---- protocol ----------------------------------------------------------------------------
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            ready, _, _ = select.select([self._master], [], [], 0.05)
-            if not ready:
-                continue
-            try:
-                self._buf += os.read(self._master, 4096)
-            except OSError:
-                continue
-            for frame in self._frames():
-                for reply in self._handle(*frame):
-                    os.write(self._master, reply)
+    def answer(self, buf: bytearray) -> list[bytes]:
+        return [reply for frame in self._frames(buf) for reply in self._handle(*frame)]
 
-    def _frames(self):
+    @staticmethod
+    def _frames(buf: bytearray):
         """Complete, CRC-valid packets from the receive buffer (garbage before a header is dropped)."""
         while True:
-            start = self._buf.find(HEADER)
+            start = buf.find(HEADER)
             if start < 0:
-                del self._buf[:-3]
+                del buf[:-3]
                 return
-            del self._buf[:start]
-            if len(self._buf) < 7:
+            del buf[:start]
+            if len(buf) < 7:
                 return
-            length = struct.unpack_from("<H", self._buf, 5)[0]
+            length = struct.unpack_from("<H", buf, 5)[0]
             total = 7 + length
-            if len(self._buf) < total:
+            if len(buf) < total:
                 return
-            frame = bytes(self._buf[:total])
-            del self._buf[:total]
+            frame = bytes(buf[:total])
+            del buf[:total]
             if struct.unpack_from("<H", frame, total - 2)[0] != crc16(frame[:-2]):
                 continue
             body = unstuff(frame[7:-2])
