@@ -106,7 +106,8 @@ def test_ctrl_c_parks_and_disables_the_arm(tmp_path):
     """A script killed by Ctrl-C (SIGINT) between commands still parks and disables the arm."""
     script = tmp_path / "teleop.py"
     script.write_text(textwrap.dedent("""
-        import sys, time
+        import faulthandler, signal, sys, time
+        faulthandler.register(signal.SIGUSR1, all_threads=True)  # the test asks for stacks if this hangs
         import numpy as np
         from lerobot_cyclemanip.robots import PiperFollower, PiperFollowerConfig
         from lerobot_cyclemanip.robots.piper_can_sim import SimulatedPiper
@@ -130,6 +131,13 @@ def test_ctrl_c_parks_and_disables_the_arm(tmp_path):
     assert proc.stdout.readline().strip() == "connected"
     time.sleep(0.3)
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=30)
+    try:  # parking takes ~1 s; at most rest_timeout_s + enable_timeout_s (11 s) even if the arm never arrives
+        out, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGUSR1)
+        time.sleep(1)
+        proc.kill()
+        out, err = proc.communicate()
+        pytest.fail(f"no exit 60 s after Ctrl-C; every thread's stack:\n{err[-8000:]}")
     assert "KeyboardInterrupt" in err
     assert "enabled False parked_within_1deg True" in out, out + err
