@@ -107,6 +107,9 @@ def test_ctrl_c_parks_and_disables_the_arm(tmp_path):
     script = tmp_path / "teleop.py"
     script.write_text(textwrap.dedent("""
         import faulthandler, signal, sys, time
+        # A shell that starts a job in the background (`cmd &` without job control) makes it ignore SIGINT,
+        # and Python then keeps ignoring it; a user's terminal delivers it. Restore Python's handler.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         faulthandler.register(signal.SIGUSR1, all_threads=True)  # the test asks for stacks if this hangs
         import numpy as np
         from lerobot_cyclemanip.robots import PiperFollower, PiperFollowerConfig
