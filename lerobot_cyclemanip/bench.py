@@ -349,6 +349,8 @@ def plot(out: Path, tasks: list[str], methods: list[str], rows: list[dict]) -> l
                 if curve:
                     ax.plot([r["step"] for r in curve], [r[key] for r in curve], label=method)
             ax.set(title=task, xlabel="training step", ylabel=key.replace("_", " "))
+            if key == "loss":
+                ax.set_yscale("log")  # the methods' losses differ by orders of magnitude (ACT adds its KL term)
         axes[0][0].legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(plots / name, dpi=120)
