@@ -19,6 +19,7 @@ from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceNotConnectedError
 
 from lerobot_cyclemanip.robots.config_g1_cyclemanip import G1CycleManipConfig
+from lerobot_cyclemanip.robots.follower import camera_features
 from lerobot_cyclemanip.robots.piper_common import CYCLE_MARKS
 
 COMMANDS = ("cmd_x", "cmd_y", "cmd_yaw", "cmd_height")
@@ -76,8 +77,7 @@ class G1CycleManip(Robot):
 
     @property
     def observation_features(self) -> dict:
-        cams = {n: (c.height, c.width, 3) for n, c in self.config.cameras.items()}
-        return {**dict.fromkeys(body_joint_names(), float), **cams}
+        return {**dict.fromkeys(body_joint_names(), float), **camera_features(self.config.cameras)}
 
     @property
     def action_features(self) -> dict:
