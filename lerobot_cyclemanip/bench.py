@@ -30,13 +30,15 @@ import shutil
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
-METHODS = ("cyclemanip", "cyclemanip_no_progress", "cyclemanip_no_history", "diffusion", "act")
+METHODS = ("cyclemanip", "cyclemanip_no_progress", "cyclemanip_no_history", "cyclemanip_diffusion", "diffusion",
+           "act")
 USES_LANGUAGE = {"cyclemanip": True, "cyclemanip_no_progress": True, "cyclemanip_no_history": True,
-                 "diffusion": False, "act": False}
+                 "cyclemanip_diffusion": True, "diffusion": False, "act": False}
 
 
 @dataclass
@@ -53,6 +55,20 @@ class Preset:
     cyclemanip: list[str] = field(default_factory=list)  # extra flags per family
     diffusion: list[str] = field(default_factory=list)
     act: list[str] = field(default_factory=list)
+    state_only: bool = False  # datasets without video or point cloud; policies see the object state instead
+    noise: float = 0.0  # > 0: part of the demonstrations are noise-injected (cyclemanip generate --noise)
+    noise_fraction: float = 1.0  # ...this share of them
+    parallel: int = 1  # trainings (each followed by its evaluation) run at the same time
+    threads: int | None = None  # torch threads per training / evaluation (None: torch's default)
+    # methods run only on some tasks (the diffusion-head row costs a lot at this budget: one task shows it)
+    method_tasks: dict[str, list[str]] = field(default_factory=dict)
+
+    @property
+    def obs_type(self) -> str:
+        return "state" if self.state_only else "all"
+
+    def runs(self, task: str, method: str) -> bool:
+        return task in self.method_tasks.get(method, [task])
 
 
 _DIFFUSION_COMMON = ["--policy.n_obs_steps=2", "--policy.horizon=8", "--policy.n_action_steps=6",
@@ -60,6 +76,8 @@ _DIFFUSION_COMMON = ["--policy.n_obs_steps=2", "--policy.horizon=8", "--policy.n
                      "--policy.use_group_norm=true", "--policy.noise_scheduler_type=DDIM",
                      "--policy.num_inference_steps=10"]
 _ACT_COMMON = ["--policy.chunk_size=8", "--policy.n_action_steps=6", "--policy.pretrained_backbone_weights=null"]
+_ACT_ENSEMBLED = ["--policy.chunk_size=8", "--policy.n_action_steps=1", "--policy.temporal_ensemble_coeff=0.01",
+                  "--policy.pretrained_backbone_weights=null"]
 
 PRESETS = {
     "smoke": Preset(demos=4, steps=4, batch_size=4, eval_episodes=2, image_size=64, n_points=256, save_freq=4,
@@ -69,17 +87,33 @@ PRESETS = {
                                "--policy.spatial_softmax_num_keypoints=8"],
                     act=[*_ACT_COMMON, "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
                          "--policy.n_encoder_layers=1", "--policy.n_vae_encoder_layers=1", "--policy.latent_dim=8"]),
-    # Sized to the issue's budget (about 2 h on 2 cores for 2 tasks x 5 methods, docs/results.md): one step
-    # costs ~0.25 s for cyclemanip, ~1 s for diffusion (LeRobot's loader: ~40 ms/sample) and ~0.5 s for act at
-    # batch 16 and 64 px, so the step budget is small; warm-up and ACT's learning rate are scaled to it.
-    "cpu": Preset(demos=64, steps=800, batch_size=16, eval_episodes=24, image_size=64, n_points=512,
-                  eval_batch=8, save_freq=400,
-                  cyclemanip=["--policy.preset=cpu", "--policy.scheduler_warmup_steps=100"],
-                  diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[64,128,256]", "--policy.scheduler_warmup_steps=100",
-                             "--policy.diffusion_step_embed_dim=32", "--policy.spatial_softmax_num_keypoints=16"],
-                  act=[*_ACT_COMMON, "--policy.dim_model=128", "--policy.n_heads=4", "--policy.dim_feedforward=512",
-                       "--policy.n_encoder_layers=2", "--policy.n_vae_encoder_layers=2", "--policy.optimizer_lr=1e-4",
-                       "--policy.optimizer_lr_backbone=1e-4"]),
+    # Issue 11 (notes/learning-in-sim.md): state-only data (object state, no rendering), half of it
+    # noise-injected, the `cpu_state` cyclemanip (regression head, relative actions, temporal ensembling, EMA);
+    # every method the same data, steps and batch; two trainings at a time on one thread each. Stock diffusion
+    # keeps its UNet (smallest LeRobot widths that train stably here) and ACT gets LeRobot's temporal
+    # ensembling, the same smoothing cyclemanip executes with.
+    "cpu": Preset(demos=480, steps=10_000, batch_size=128, eval_episodes=48, eval_batch=8, save_freq=2500,
+                  state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
+                  method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
+                  cyclemanip=["--policy.preset=cpu_state"],
+                  diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[64,128,256]",
+                             "--policy.diffusion_step_embed_dim=32"],
+                  act=[*_ACT_ENSEMBLED, "--policy.dim_model=128", "--policy.n_heads=4",
+                       "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2", "--policy.n_decoder_layers=1",
+                       "--policy.n_vae_encoder_layers=2", "--policy.optimizer_lr=3e-4",
+                       "--policy.optimizer_lr_backbone=3e-4"]),
+    # The issue-5 preset (64 px images and 512-point clouds, 800 steps at batch 16): kept so that its run can be
+    # reproduced; nothing learned the task at that budget (docs/results.md, "the vision run").
+    "cpu_vision": Preset(demos=64, steps=800, batch_size=16, eval_episodes=24, image_size=64, n_points=512,
+                         eval_batch=8, save_freq=400,
+                         cyclemanip=["--policy.preset=cpu", "--policy.scheduler_warmup_steps=100"],
+                         diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[64,128,256]",
+                                    "--policy.scheduler_warmup_steps=100", "--policy.diffusion_step_embed_dim=32",
+                                    "--policy.spatial_softmax_num_keypoints=16"],
+                         act=[*_ACT_COMMON, "--policy.dim_model=128", "--policy.n_heads=4",
+                              "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2",
+                              "--policy.n_vae_encoder_layers=2", "--policy.optimizer_lr=1e-4",
+                              "--policy.optimizer_lr_backbone=1e-4"]),
     "paper": Preset(demos=200, steps=100_000, batch_size=128, eval_episodes=100, save_freq=20_000,
                     diffusion=[*_DIFFUSION_COMMON], act=[*_ACT_COMMON]),
 }
@@ -95,14 +129,18 @@ def method_flags(method: str, preset: Preset) -> list[str]:
         flags.append("--policy.use_progress_head=false")
     elif method == "cyclemanip_no_history":
         flags.append("--policy.use_history=false")
+    elif method == "cyclemanip_diffusion":
+        flags.append("--policy.head=diffusion")
     elif method != "cyclemanip":
         raise ValueError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     return flags
 
 
 # ---- the steps ---------------------------------------------------------------------------------------------
-def _run(cmd: list[str], log: Path) -> None:
+def _run(cmd: list[str], log: Path, threads: int | None = None) -> None:
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
+    if threads:  # torch and BLAS read these at start-up: two trainings side by side, one core each
+        env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     log.parent.mkdir(parents=True, exist_ok=True)
     with log.open("a") as f:
         f.write(f"\n$ {' '.join(cmd)}\n")
@@ -118,9 +156,14 @@ def dataset_for(task: str, out: Path, preset: Preset) -> Path:
     if (root / "meta" / "info.json").exists():
         return root
     print(f"[bench] generating {preset.demos} demonstrations of {task}", flush=True)
-    _run([str(BIN / "cyclemanip"), "generate", "--task", task, "--episodes", str(preset.demos), "--cycles", "1-8",
-          "--root", str(root), "--repo-id", f"local/bench_{task}", "--image-size", str(preset.image_size),
-          "--n-points", str(preset.n_points), "--overwrite"], out / "datasets" / f"{task}.log")
+    cmd = [str(BIN / "cyclemanip"), "generate", "--task", task, "--episodes", str(preset.demos), "--cycles", "1-8",
+           "--root", str(root), "--repo-id", f"local/bench_{task}", "--image-size", str(preset.image_size),
+           "--n-points", str(preset.n_points), "--overwrite"]
+    if preset.state_only:
+        cmd.append("--state-only")
+    if preset.noise > 0:
+        cmd += ["--noise", str(preset.noise), "--noise-fraction", str(preset.noise_fraction)]
+    _run(cmd, out / "datasets" / f"{task}.log")
     return root
 
 
@@ -152,7 +195,7 @@ def train(task: str, method: str, root: Path, out: Path, preset: Preset, device:
                 f"--output_dir={run_dir}", f"--steps={preset.steps}", f"--batch_size={preset.batch_size}",
                 f"--save_freq={min(preset.save_freq, preset.steps)}", f"--log_freq={max(1, preset.steps // 50)}",
                 "--num_workers=0", "--policy.push_to_hub=false", f"--policy.device={device}", "--seed=1000"]
-    _run([sys.executable, *memory, *args], log)
+    _run([sys.executable, *memory, *args], log, preset.threads)
     return final
 
 
@@ -165,13 +208,15 @@ def evaluate(task: str, method: str, ckpt: Path, out: Path, preset: Preset, devi
     shutil.rmtree(ev, ignore_errors=True)
     ev.parent.mkdir(parents=True, exist_ok=True)
     print(f"[bench] evaluating {method} on {task} ({preset.eval_episodes} episodes)", flush=True)
-    flags = [f"--policy.path={ckpt}", f"--env.task={gym_id(task).split('/', 1)[1]}", "--env.obs_type=all",
-             f"--env.image_size={preset.image_size}", f"--env.n_points={preset.n_points}", "--env.cycles=1-8",
-             f"--eval.n_episodes={preset.eval_episodes}", f"--eval.batch_size={preset.eval_batch}",
-             "--eval.use_async_envs=true", f"--policy.device={device}", "--seed=1000", f"--output_dir={ev}"]
+    # State-only envs step in ~1 ms: worker processes would cost more than they save.
+    flags = [f"--policy.path={ckpt}", f"--env.task={gym_id(task).split('/', 1)[1]}",
+             f"--env.obs_type={preset.obs_type}", f"--env.image_size={preset.image_size}",
+             f"--env.n_points={preset.n_points}", "--env.cycles=1-8", f"--eval.n_episodes={preset.eval_episodes}",
+             f"--eval.batch_size={preset.eval_batch}", f"--eval.use_async_envs={str(not preset.state_only).lower()}",
+             f"--policy.device={device}", "--seed=1000", f"--output_dir={ev}"]
     if preset.episode_length:
         flags.append(f"--env.episode_length={preset.episode_length}")
-    _run([str(BIN / "cyclemanip"), "eval", *flags], out / "eval" / task / f"{method}.log")
+    _run([str(BIN / "cyclemanip"), "eval", *flags], out / "eval" / task / f"{method}.log", preset.threads)
     return ev
 
 
@@ -190,7 +235,8 @@ def training_curve(log: Path) -> list[dict]:
         fields = dict(re.findall(r"(\w+):([-\d.eE+]+[KMB]?)\b", line))
         try:
             rows.append({k: _number(v) for k, v in fields.items() if k in (
-                "step", "loss", "updt_s", "data_s", "diffusion_loss", "progress_loss", "progress_accuracy")})
+                "step", "loss", "updt_s", "data_s", "diffusion_loss", "regression_loss", "progress_loss",
+                "progress_accuracy")})
         except ValueError:
             continue
     return rows
@@ -247,6 +293,22 @@ def outcome(report: dict) -> str:
     return "right count, end condition not met"
 
 
+def _head(method: str, preset: Preset) -> str:
+    """The action head a method trains: diffusion (UNet + DDIM), regression (MLP chunk) or act (CVAE)."""
+    if method == "act":
+        return "act"
+    if method == "diffusion" or method == "cyclemanip_diffusion":
+        return "diffusion"
+    return "regression" if "--policy.preset=cpu_state" in preset.cyclemanip else "diffusion"
+
+
+def _obs_description(method: str, preset: Preset) -> str:
+    if not preset.state_only:
+        return "point cloud + state" if method.startswith("cyclemanip") else "image + state"
+    return "object state + joints" + (" + ee-pose history" if method in (
+        "cyclemanip", "cyclemanip_no_progress", "cyclemanip_diffusion") else "")
+
+
 def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: str, preset: Preset,
                   efficiency: dict) -> list[dict]:
     rows = []
@@ -254,6 +316,8 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
 
     for task in tasks:
         for method in methods:
+            if not preset.runs(task, method):
+                continue
             m = json.loads((out / "eval" / task / method / "cycle_metrics.json").read_text())
             reports = load_reports(out / "eval" / task / method / "cycle_reports.jsonl")
             outcomes = {k: sum(outcome(r) == k for r in reports) for k in OUTCOMES}
@@ -262,18 +326,20 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
                          "exact_count_rate": m["overall"]["exact_count_rate"], "episodes": m["overall"]["episodes"],
                          "seeds": [min(m["seeds"]), max(m["seeds"])], "training_steps": preset.steps,
                          "demonstrations": preset.demos, "uses_instruction": USES_LANGUAGE[method],
-                         "per_n": m["per_n"], "failures": m["failures"], "outcomes": outcomes})
+                         "per_n": m["per_n"], "failures": m["failures"], "outcomes": outcomes,
+                         "preset": preset_name, "obs": _obs_description(method, preset),
+                         "head": _head(method, preset)})
     (out / "results.json").write_text(json.dumps(rows, indent=2))
     lines = [f"# cyclemanip bench, preset `{preset_name}`", "",
              f"{preset.demos} demonstrations per task (N = 1..8 evenly), {preset.steps} training steps at batch "
              f"{preset.batch_size} for every method, {preset.eval_episodes} evaluation episodes per task and method "
              "(seeds 1000.., N = 1 + seed mod 8). Suc = episodes with exactly N cycles and the end condition met; "
              "Cyc = mean |counted - N|. Settings: settings.json.", "",
-             "| task | method | Suc (%) | Cyc | exact count (%) | episodes | uses the instruction |",
-             "|---|---|---|---|---|---|---|"]
+             "| task | method | head | Suc (%) | Cyc | exact count (%) | episodes | uses the instruction |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['task']} | {r['method']} | {r['success_rate']:.1f} | {r['cycle_deviation']:.2f} | "
-                     f"{r['exact_count_rate']:.1f} | {r['episodes']} | "
+        lines.append(f"| {r['task']} | {r['method']} | {r['head']} | {r['success_rate']:.1f} | "
+                     f"{r['cycle_deviation']:.2f} | {r['exact_count_rate']:.1f} | {r['episodes']} | "
                      f"{'yes' if r['uses_instruction'] else 'no: a stock LeRobot policy without a text input'} |")
     lines += ["", "Outcome of every evaluation episode (the object counts as handled once held and lifted 3 cm):", "",
               "| task | method | " + " | ".join(OUTCOMES) + " |", "|---|---|" + "---|" * len(OUTCOMES)]
@@ -327,6 +393,9 @@ def plot(out: Path, tasks: list[str], methods: list[str], rows: list[dict]) -> l
     fig, axes = plt.subplots(len(tasks), len(methods), figsize=(2.6 * len(methods), 2.6 * len(tasks)), squeeze=False)
     for i, task in enumerate(tasks):
         for j, method in enumerate(methods):
+            if not any(r["task"] == task and r["method"] == method for r in rows):
+                axes[i][j].set_axis_off()  # a method that runs only on other tasks
+                continue
             reps = load_reports(out / "eval" / task / method / "cycle_reports.jsonl")
             conf = np.zeros((12, 8))
             for r in reps:
@@ -386,10 +455,20 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
     efficiency = {}
     for task in tasks:
         root = dataset_for(task, out, preset)
-        for method in methods:
+        todo = [m for m in methods if preset.runs(task, m)]
+        for skipped in sorted(set(methods) - set(todo)):
+            print(f"[bench] {skipped} runs only on {', '.join(preset.method_tasks[skipped])}: not on {task}", flush=True)
+
+        def train_and_evaluate(method, task=task, root=root):
             ckpt = train(task, method, root, out, preset, device)
             evaluate(task, method, ckpt, out, preset, device)
-            if method not in efficiency:  # measured once per method, on the first task
+            return ckpt
+
+        # Threads only wait on lerobot-train / cyclemanip eval subprocesses; `parallel` of them run at once.
+        with ThreadPoolExecutor(max_workers=max(1, preset.parallel)) as pool:
+            ckpts = dict(zip(todo, pool.map(train_and_evaluate, todo), strict=True))
+        for method, ckpt in ckpts.items():
+            if method not in efficiency:  # measured once per method, on the first task that runs it
                 log = out / "train" / task / f"{method}.log"
                 curve = training_curve(log)[1:] or training_curve(log)
                 mem_file = out / "train" / task / f"{method}.memory.json"

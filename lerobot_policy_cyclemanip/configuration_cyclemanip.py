@@ -12,11 +12,13 @@ sizes documented in `CPU_PRESET` for training on a laptop-class CPU.
     lerobot-train --policy.type=cyclemanip --policy.preset=cpu ...           # small sizes
     lerobot-train --policy.type=cyclemanip --policy.use_progress_head=false  # "w/o Task" ablation
     lerobot-train --policy.type=cyclemanip --policy.use_history=false        # DP3-like baseline
+    lerobot-train --policy.type=cyclemanip --policy.preset=cpu_state ...     # CPU scale: object state in,
+                                                                             # regression head (docs/policy.md)
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import MISSING, dataclass, field, fields
 
 from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
@@ -24,6 +26,10 @@ from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
 from lerobot_cyclemanip.history_sampling import STRATEGIES
 
 LANGUAGE_ENCODERS = ("minilm", "clip", "none")
+HEADS = ("diffusion", "regression")
+# Relative actions are z-scored per (chunk offset, joint), so a DDIM sample clipped at +-1 (LeRobot's default
+# for min/max-normalised actions) would cut off real motions; the diffusion head clips them here instead.
+RELATIVE_CLIP = 4.0
 LANGUAGE_TEXTS = ("count", "full")
 
 # The small preset: every entry replaces a field that is still at its paper default (a field given on the
@@ -40,17 +46,40 @@ CPU_PRESET = {
     "language_dim": 32,
 }
 
+# The CPU-scale preset of issue 11 / notes/learning-in-sim.md: the simulator's object state
+# (`observation.environment_state`, K past frames) instead of point clouds, a deterministic chunk head, actions
+# relative to the current joints, overlapping chunks smoothed, EMA weights. The study on this CPU found each of
+# these necessary for a policy that grasps and stops at the count within ~20 minutes of training.
+CPU_STATE_PRESET = {
+    **{k: v for k, v in CPU_PRESET.items() if k not in ("num_points", "point_feature_dim")},
+    "high_overhead_key": "observation.environment_state",
+    "head": "regression",
+    "relative_actions": True,
+    "n_action_steps": 1,
+    "temporal_ensemble_coeff": 0.01,
+    "ema_decay": 0.999,
+    "fusion_dim": 256,
+    "history_ff": 128,
+    "lowdim_feature_dim": 64,
+    "scheduler_warmup_steps": 500,
+    "optimizer_lr": 3e-4,
+    "optimizer_weight_decay": 1e-4,
+}
+PRESETS = {"cpu": CPU_PRESET, "cpu_state": CPU_STATE_PRESET}
+
 
 @PreTrainedConfig.register_subclass("cyclemanip")
 @dataclass
 class CycleManipConfig(DiffusionConfig):
     # ---- which dataset keys play which role ----------------------------------------------------------
-    high_overhead_key: str = "observation.point_cloud"  # sparse history: a (N, 3+) cloud, or an image key
+    # sparse history: a (N, 3+) cloud, an image key, or a 1-D low-dim key (observation.environment_state)
+    high_overhead_key: str = "observation.point_cloud"
     history_key: str = "observation.ee_pose"  # dense history: ALL past differences of this low-dim key
     recent_key: str = "observation.state"  # local feature: an MLP on its last `n_recent` frames
 
     # ---- cost-aware history sampling (paper §3, "Effective Historical Perception") -----------------
-    use_history: bool = True  # False: current frames only, no low-dim history, no progress head (DP3-like)
+    use_history: bool = True  # False: a short window only, no low-dim history, no progress head (DP3-like)
+    short_window: int = 2  # frames that the use_history=false baseline sees (DP3's n_obs_steps)
     n_high_frames: int = 6  # K_high: high-overhead frames per decision
     high_sampling: str = "binary"  # binary (the paper's) | uniform | recent (ablations)
     max_history: int = 1024  # low-dim frames kept (the most recent); tokens = ceil(max_history / patch)
@@ -60,6 +89,7 @@ class CycleManipConfig(DiffusionConfig):
     num_points: int = 1024  # points per cloud used (the first N: stored clouds are in random order)
     use_pc_color: bool = False  # xyz only, as the authors' final configs
     point_feature_dim: int = 128  # DP3 encoder output per frame
+    lowdim_feature_dim: int = 64  # per-frame MLP output when the high-overhead key is a 1-D low-dim key
     history_patch: int = 5  # frames per Transformer token (Conv1d kernel = stride)
     history_d_model: int = 64
     history_layers: int = 2
@@ -80,12 +110,20 @@ class CycleManipConfig(DiffusionConfig):
     diffusion_loss_weight: float = 1.0
     progress_loss_weight: float = 0.1
 
+    # ---- the action head ------------------------------------------------------------------------------
+    head: str = "diffusion"  # diffusion (the paper's: LeRobot's FiLM UNet + DDIM) | regression (MLP, MSE on the chunk)
+    regression_hidden: int = 512  # width of the regression head's two hidden layers
+    relative_actions: bool = False  # predict a[t+k] - q[t] (q = recent_key now), z-scored per (k, joint)
+    temporal_ensemble_coeff: float | None = None  # ACT's m: predict every step, average overlapping chunks
+    # with weights exp(-m i) (i = 0 the oldest); needs n_action_steps = 1. None: execute n_action_steps
+    ema_decay: float | None = None  # keep an exponential moving average of the weights and act with it
+
     # The training dataset, recorded by the policy when LeRobot builds it with the dataset's metadata:
     # lerobot-train gives the metadata to the policy but not to the processor factory, which reads it here.
     dataset_root: str | None = None
     dataset_repo_id: str | None = None
 
-    preset: str | None = None  # "cpu": the small sizes of CPU_PRESET
+    preset: str | None = None  # "cpu": the small sizes of CPU_PRESET; "cpu_state": CPU_STATE_PRESET
     preset_applied: str | None = None  # set when a preset was applied, so a saved config is not re-applied
 
     # ---- LeRobot diffusion fields whose defaults differ here (the paper's values) -------------------
@@ -106,6 +144,7 @@ class CycleManipConfig(DiffusionConfig):
     normalization_mapping: dict[str, NormalizationMode] = field(default_factory=lambda: {
         "VISUAL": NormalizationMode.MEAN_STD,
         "STATE": NormalizationMode.IDENTITY,
+        "ENV": NormalizationMode.IDENTITY,  # a low-dim high-overhead key is z-scored by the model (same reason)
         "ACTION": NormalizationMode.MIN_MAX,
     })
 
@@ -114,10 +153,23 @@ class CycleManipConfig(DiffusionConfig):
             self._apply_preset()
             self.preset_applied = self.preset
         if not self.use_history:
-            # The baseline sees the current frame only.
-            self.n_high_frames, self.high_sampling, self.n_recent = 1, "recent", 1
+            # The baseline sees a short window: the last `short_window` frames of every input.
+            self.n_high_frames, self.high_sampling, self.n_recent = self.short_window, "recent", self.short_window
             self.use_progress_head = False
+        if self.relative_actions:
+            # The model scales relative actions itself (per chunk offset, from the dataset): LeRobot's
+            # normaliser only knows per-joint statistics of absolute actions.
+            self.normalization_mapping = {**self.normalization_mapping, "ACTION": NormalizationMode.IDENTITY}
+            if self.head == "diffusion" and self.clip_sample_range == 1.0:
+                self.clip_sample_range = RELATIVE_CLIP
         super().__post_init__()
+        if self.head not in HEADS:
+            raise ValueError(f"head={self.head!r}: choose one of {HEADS}")
+        if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:
+            raise ValueError(f"temporal_ensemble_coeff needs n_action_steps=1 (a chunk predicted every step), "
+                             f"got n_action_steps={self.n_action_steps}; pass --policy.n_action_steps=1")
+        if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in (0, 1) or None, got {self.ema_decay}")
         if self.high_sampling not in STRATEGIES:
             raise ValueError(f"high_sampling={self.high_sampling!r}: choose one of {STRATEGIES}")
         if self.language_encoder not in LANGUAGE_ENCODERS:
@@ -131,10 +183,10 @@ class CycleManipConfig(DiffusionConfig):
             raise ValueError(f"n_action_steps ({self.n_action_steps}) cannot exceed horizon ({self.horizon})")
 
     def _apply_preset(self) -> None:
-        if self.preset != "cpu":
-            raise ValueError(f"unknown preset {self.preset!r}; the only preset is 'cpu' (or leave it unset)")
-        defaults = {f.name: f.default for f in fields(CycleManipConfig)}
-        for name, value in CPU_PRESET.items():
+        if self.preset not in PRESETS:
+            raise ValueError(f"unknown preset {self.preset!r}; choose one of {sorted(PRESETS)} (or leave it unset)")
+        defaults = {f.name: f.default for f in fields(CycleManipConfig) if f.default is not MISSING}
+        for name, value in PRESETS[self.preset].items():
             if getattr(self, name) == defaults[name]:
                 setattr(self, name, value)
 
@@ -155,6 +207,12 @@ class CycleManipConfig(DiffusionConfig):
     def uses_image_history(self) -> bool:
         return self.high_overhead_key in self.image_features
 
+    @property
+    def uses_lowdim_history(self) -> bool:
+        """The high-overhead key is a 1-D vector (e.g. the simulator's object state), not a cloud or image."""
+        feature = self.input_features.get(self.high_overhead_key)
+        return feature is not None and feature.type is not FeatureType.VISUAL and len(feature.shape) == 1
+
     def validate_features(self) -> None:
         if self.normalization_mapping.get("STATE", NormalizationMode.IDENTITY) is not NormalizationMode.IDENTITY:
             raise ValueError("normalization_mapping['STATE'] must be IDENTITY for the cyclemanip policy: it scales "
@@ -174,8 +232,13 @@ class CycleManipConfig(DiffusionConfig):
                 shapes = {k: f.shape for k, f in self.image_features.items()}
                 if len(set(shapes.values())) > 1:
                     raise ValueError(f"all image features must have the same shape, got {shapes}")
-        elif len(high.shape) != 2 or high.shape[1] < 3:
-            raise ValueError(f"{self.high_overhead_key!r} has shape {high.shape}: a point cloud must be (N, 3+) "
-                             "and anything else must be an image feature")
+        elif len(high.shape) != 1 and (len(high.shape) != 2 or high.shape[1] < 3):
+            raise ValueError(f"{self.high_overhead_key!r} has shape {high.shape}: a point cloud must be (N, 3+), a "
+                             "low-dim key 1-D, and anything else an image feature")
+        if self.relative_actions and self.input_features[self.recent_key].shape != self.action_feature.shape:
+            raise ValueError(f"relative_actions predicts actions relative to {self.recent_key!r}, which must have "
+                             f"the action's shape {self.action_feature.shape}, not "
+                             f"{self.input_features[self.recent_key].shape}; set --policy.recent_key or "
+                             "--policy.relative_actions=false")
         if self.action_feature is None:
             raise ValueError("the dataset has no 'action' feature")

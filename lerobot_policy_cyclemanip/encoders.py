@@ -7,6 +7,8 @@
   encoder; the global feature is read at CLS. A token counts when it holds at least one real frame, so even
   the first frames of an episode contribute (the authors' mask drops up to 4 of the oldest frames and all of
   a history shorter than 5).
+* `LowDimFrameEncoder`: a per-frame MLP for a 1-D high-overhead key (the simulator's object state): the
+  CPU-scale stand-in for the point cloud, one feature per sampled frame like the cloud encoder.
 * `RecentStateEncoder`: a per-frame MLP on the last few frames, max- plus mean-pooled: the local feature.
 """
 
@@ -33,6 +35,31 @@ class PointCloudEncoder(nn.Module):
     def forward(self, points: Tensor) -> Tensor:
         """(..., N, C) points (already normalised) -> (..., out_dim)."""
         return self.out(self.point_mlp(points).amax(dim=-2))
+
+
+class LowDimFrameEncoder(nn.Module):
+    def __init__(self, in_dim: int, out_dim: int = 64, hidden: int = 128):
+        super().__init__()
+        self.mlp = nn.Sequential(*_mlp_ln([in_dim, hidden]), nn.Linear(hidden, out_dim), nn.LayerNorm(out_dim))
+        self.out_dim = out_dim
+
+    def forward(self, x: Tensor) -> Tensor:
+        """(..., D) standardised vectors -> (..., out_dim)."""
+        return self.mlp(x)
+
+
+class RegressionHead(nn.Module):
+    """A deterministic chunk head: condition -> MLP -> (horizon, action_dim), trained with MSE (the CPU-scale
+    alternative to the diffusion UNet: one forward pass per chunk instead of 10 denoising steps)."""
+
+    def __init__(self, cond_dim: int, horizon: int, action_dim: int, hidden: int = 512):
+        super().__init__()
+        self.horizon, self.action_dim = horizon, action_dim
+        self.mlp = nn.Sequential(nn.Linear(cond_dim, hidden), nn.Mish(), nn.Linear(hidden, hidden), nn.Mish(),
+                                 nn.Linear(hidden, horizon * action_dim))
+
+    def forward(self, cond: Tensor) -> Tensor:
+        return self.mlp(cond).reshape(-1, self.horizon, self.action_dim)
 
 
 class DenseHistoryEncoder(nn.Module):

@@ -40,7 +40,8 @@ class EpisodeHistoryStore:
     """Columns of one LeRobotDataset (v3) in memory, indexed by the global frame `index`."""
 
     def __init__(self, root: str | Path, history_key: str, recent_key: str, high_key: str | None,
-                 num_points: int = 1024, point_channels: int = 3, action_key: str | None = None):
+                 num_points: int = 1024, point_channels: int = 3, action_key: str | None = None,
+                 high_is_lowdim: bool = False):
         self.root = Path(root)
         files = sorted((self.root / "data").glob("*/*.parquet"))
         if not files:
@@ -64,10 +65,11 @@ class EpisodeHistoryStore:
         self.episode_start = np.arange(len(index)) - self.frame_index
         _, inverse, counts = np.unique(episode, return_inverse=True, return_counts=True)
         self.episode_length = counts[inverse]
-        self.columns = {k: _column_to_numpy(table, k)[order] for k in (history_key, recent_key, action_key) if k}
+        lowdim = (history_key, recent_key, action_key) + ((high_key,) if high_is_lowdim else ())
+        self.columns = {k: _column_to_numpy(table, k)[order] for k in lowdim if k}
         self.history_key, self.recent_key, self.action_key = history_key, recent_key, action_key
         self.points = None
-        if high_key is not None:  # a point-cloud column; images come from VideoHistory
+        if high_key is not None and not high_is_lowdim:  # a point-cloud column; images come from VideoHistory
             flat = _column_to_numpy(table, high_key)[order]
             channels_stored = 6 if flat.shape[1] % 6 == 0 else 3
             cloud = flat.reshape(len(flat), -1, channels_stored)
@@ -150,6 +152,29 @@ class VideoHistory:
     def _episode_of(self, start_row: int) -> int:
         starts = np.asarray(self.meta.episodes["dataset_from_index"])
         return int(np.searchsorted(starts, start_row, side="right") - 1)
+
+
+def _sorted_columns(root: str | Path, keys: list[str]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Columns `keys` of a dataset on disk, in frame-index order, and each frame's episode index."""
+    files = sorted((Path(root) / "data").glob("*/*.parquet"))
+    table = pa.concat_tables([pq.read_table(f, columns=["index", "episode_index", *keys]) for f in files])
+    order = np.argsort(table["index"].to_numpy(), kind="stable")
+    return {k: _column_to_numpy(table, k)[order] for k in keys}, table["episode_index"].to_numpy()[order]
+
+
+def relative_action_stats(root: str | Path, state_key: str, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per (chunk offset k, joint) mean and std of a[t+k] - q[t] over the dataset, with the episode's last
+    action repeated past its end (as the training chunks are padded): the scale of relative-action targets.
+    A std of ~0 (a joint that never moves at that offset) is floored so that the target stays finite."""
+    cols, episode = _sorted_columns(root, [state_key, "action"])
+    q, a = cols[state_key], cols["action"]
+    if q.shape[1] != a.shape[1]:
+        raise ValueError(f"relative actions need {state_key!r} ({q.shape[1]} values) and 'action' ({a.shape[1]}) "
+                         "to have the same size")
+    last = np.searchsorted(episode, episode, side="right") - 1  # each frame's episode end (episodes are sorted)
+    t = np.arange(len(a))
+    rel = np.stack([a[np.minimum(t + k, last)] - q for k in range(horizon)], axis=1)  # (T, H, A)
+    return rel.mean(0).astype(np.float32), np.maximum(rel.std(0), 1e-3).astype(np.float32)
 
 
 def pose_difference_std(root: str | Path, key: str) -> np.ndarray:

@@ -6,6 +6,14 @@
                                                                                          progress head <---+  (10-way CE, x0.1)
     instruction           frozen text encoder (cached) --> projection -> F_lang --+
     global condition = [f_lh, F_lang] --> LeRobot's FiLM 1-D UNet, DDIM (100 train / 10 inference steps)
+                                      or  an MLP regressing the chunk (--policy.head=regression, MSE)
+
+The high-overhead input may also be a 1-D low-dim key (the simulator's `observation.environment_state`),
+encoded per sampled frame by a small MLP: the CPU-scale preset `cpu_state`. With `relative_actions` the
+chunk is a[t+k] - q[t], z-scored per (k, joint) with statistics of the training set; with
+`temporal_ensemble_coeff` a chunk is predicted every step and overlapping chunks are averaged (as LeRobot's
+ACT does); with `ema_decay` an exponential moving average of the weights (`ema_model`, saved in the
+checkpoint beside the trained weights) is what acts once the policy is in eval mode.
 
 Training batches carry the per-sample history that `CycleManipHistoryStep` (processor_cyclemanip.py)
 attaches; `select_action` keeps the episode's history itself: every new frame's high-overhead input is
@@ -16,6 +24,7 @@ reads them.
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 
 import numpy as np
@@ -36,11 +45,13 @@ from lerobot_policy_cyclemanip import language
 from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig
 from lerobot_policy_cyclemanip.encoders import (
     DenseHistoryEncoder,
+    LowDimFrameEncoder,
     PointCloudEncoder,
     RecentStateEncoder,
+    RegressionHead,
     pose_differences_recent_first,
 )
-from lerobot_policy_cyclemanip.history_store import pose_difference_std
+from lerobot_policy_cyclemanip.history_store import pose_difference_std, relative_action_stats
 from lerobot_policy_cyclemanip.processor_cyclemanip import PROGRESS_LABEL, pad_key
 
 
@@ -53,6 +64,13 @@ class CycleManipModel(nn.Module):
         if c.uses_image_history:
             self.high_encoder = DiffusionRgbEncoder(c)
             high_dim = self.high_encoder.feature_dim
+        elif c.uses_lowdim_history:
+            dim = c.input_features[c.high_overhead_key].shape[0]
+            self.high_encoder = LowDimFrameEncoder(dim, c.lowdim_feature_dim)
+            high_dim = c.lowdim_feature_dim
+            # Mean/std of the low-dim key, from the dataset stats (set by the policy; saved with it).
+            self.register_buffer("high_mean", torch.zeros(dim))
+            self.register_buffer("high_std", torch.ones(dim))
         else:
             channels = 6 if c.use_pc_color else 3
             self.high_encoder = PointCloudEncoder(channels, c.point_feature_dim)
@@ -81,18 +99,28 @@ class CycleManipModel(nn.Module):
         self.language_proj = (nn.Sequential(nn.Linear(text_dim, c.language_dim), nn.ReLU(),
                                             nn.Linear(c.language_dim, c.language_dim)) if text_dim else None)
         cond_dim = c.fusion_dim + (c.language_dim if text_dim else 0)
-        self.unet = DiffusionConditionalUnet1d(c, global_cond_dim=cond_dim)
-        self.noise_scheduler = _make_noise_scheduler(
-            c.noise_scheduler_type, num_train_timesteps=c.num_train_timesteps, beta_start=c.beta_start,
-            beta_end=c.beta_end, beta_schedule=c.beta_schedule, clip_sample=c.clip_sample,
-            clip_sample_range=c.clip_sample_range, prediction_type=c.prediction_type)
+        action_dim = c.action_feature.shape[0]
+        if c.head == "regression":
+            self.regression_head = RegressionHead(cond_dim, c.horizon, action_dim, c.regression_hidden)
+        else:
+            self.unet = DiffusionConditionalUnet1d(c, global_cond_dim=cond_dim)
+            self.noise_scheduler = _make_noise_scheduler(
+                c.noise_scheduler_type, num_train_timesteps=c.num_train_timesteps, beta_start=c.beta_start,
+                beta_end=c.beta_end, beta_schedule=c.beta_schedule, clip_sample=c.clip_sample,
+                clip_sample_range=c.clip_sample_range, prediction_type=c.prediction_type)
+        if c.relative_actions:
+            # Mean/std of a[t+k] - q[t] per (k, joint), from the training set (set by the policy; saved with it).
+            self.register_buffer("action_mean", torch.zeros(c.horizon, action_dim))
+            self.register_buffer("action_std", torch.ones(c.horizon, action_dim))
 
     # ---- encoders ----------------------------------------------------------------------------------------
     def encode_high(self, x: Tensor) -> Tensor:
         """(B, N, C) clouds or (B, C, H, W) normalised images -> (B, F_high). Leading dims may be extra."""
-        lead = x.shape[:-3] if self.config.uses_image_history else x.shape[:-2]
+        lead = x.shape[:-3] if self.config.uses_image_history else x.shape[:-2]  # (unused for low-dim)
         if self.config.uses_image_history:
             feats = self.high_encoder(x.reshape(-1, *x.shape[-3:]))
+        elif self.config.uses_lowdim_history:
+            return self.high_encoder((x - self.high_mean) / self.high_std)
         else:
             pts = x[..., : self.config.num_points, : self.points_low.shape[0]]
             mid, half = (self.points_high + self.points_low) / 2, (self.points_high - self.points_low) / 2
@@ -120,7 +148,39 @@ class CycleManipModel(nn.Module):
             cond.append(self.language_proj(text))
         return torch.cat(cond, dim=-1), f_lh
 
-    # ---- diffusion head -----------------------------------------------------------------------------------
+    # ---- action heads ---------------------------------------------------------------------------------------
+    def predict_chunk(self, cond: Tensor, noise: Tensor | None = None) -> Tensor:
+        """(B, horizon, action_dim) normalised chunk: DDIM sampling or one regression pass."""
+        if self.config.head == "regression":
+            return self.regression_head(cond)
+        return self.sample(cond, noise)
+
+    def head_loss(self, cond: Tensor, actions: Tensor, action_pad: Tensor | None) -> Tensor:
+        """The head's training loss on a normalised (B, horizon, action_dim) chunk."""
+        if self.config.head == "regression":
+            return self._masked_mse(self.regression_head(cond), actions, action_pad)
+        return self.diffusion_loss(cond, actions, action_pad)
+
+    def actions_to_model(self, actions: Tensor, current: Tensor) -> Tensor:
+        """The head's target from a chunk as the preprocessor delivers it: unchanged (LeRobot's min/max
+        normalisation) or, with relative actions, (a[t+k] - q[t] - mean[k]) / std[k] from raw actions."""
+        if not self.config.relative_actions:
+            return actions
+        return (actions - current.unsqueeze(1) - self.action_mean) / self.action_std
+
+    def actions_from_model(self, chunk: Tensor, current: Tensor) -> Tensor:
+        """Inverse of `actions_to_model`: what the postprocessor expects (normalised, or raw with relative)."""
+        if not self.config.relative_actions:
+            return chunk
+        return chunk * self.action_std[: chunk.shape[1]] + self.action_mean[: chunk.shape[1]] + current.unsqueeze(1)
+
+    def _masked_mse(self, pred: Tensor, target: Tensor, action_pad: Tensor | None) -> Tensor:
+        loss = F.mse_loss(pred, target, reduction="none")
+        if self.config.do_mask_loss_for_padding and action_pad is not None:
+            mask = (~action_pad).unsqueeze(-1).to(loss.dtype)
+            return (loss * mask).sum() / (mask.sum() * loss.shape[-1]).clamp_min(1)
+        return loss.mean()
+
     def sample(self, cond: Tensor, noise: Tensor | None = None) -> Tensor:
         """DDIM sampling of a (B, horizon, action_dim) normalised action chunk."""
         shape = (cond.shape[0], self.config.horizon, self.config.action_feature.shape[0])
@@ -137,11 +197,25 @@ class CycleManipModel(nn.Module):
                               device=actions.device).long()
         pred = self.unet(self.noise_scheduler.add_noise(actions, eps, steps), steps, global_cond=cond)
         target = eps if self.config.prediction_type == "epsilon" else actions
-        loss = F.mse_loss(pred, target, reduction="none")
-        if self.config.do_mask_loss_for_padding and action_pad is not None:
-            mask = (~action_pad).unsqueeze(-1).to(loss.dtype)
-            return (loss * mask).sum() / (mask.sum() * loss.shape[-1]).clamp_min(1)
-        return loss.mean()
+        return self._masked_mse(pred, target, action_pad)
+
+
+class TemporalEnsemble:
+    """Average the overlapping predictions of chunks predicted at every step (ACT's temporal ensembling):
+    the action for now is sum_i w_i a_i / sum_i w_i over the chunks that cover now, w_i = exp(-m i), i = 0 the
+    oldest. Written here rather than reusing ACT's ensembler because that one is tied to ACT's config."""
+
+    def __init__(self, coeff: float, horizon: int):
+        self.coeff, self.horizon = coeff, horizon
+        self.chunks: deque[Tensor] = deque(maxlen=horizon)  # newest last; chunk j (from newest) covers now at j
+
+    def update(self, chunk: Tensor) -> Tensor:
+        """chunk (B, H, A) predicted now -> the (B, A) action to execute now."""
+        self.chunks.append(chunk)
+        n = len(self.chunks)
+        actions = torch.stack([c[:, n - 1 - i] for i, c in enumerate(self.chunks)])  # oldest first
+        w = torch.exp(-self.coeff * torch.arange(n, dtype=chunk.dtype, device=chunk.device))
+        return (w[:, None, None] * actions).sum(0) / w.sum()
 
 
 class _EpisodeHistory:
@@ -159,7 +233,8 @@ class CycleManipPolicy(PreTrainedPolicy):
     name = "cyclemanip"
 
     def __init__(self, config: CycleManipConfig, dataset_stats: dict | None = None, dataset_meta=None, **kwargs):
-        require_package("diffusers", extra="diffusion")
+        if config.head == "diffusion":
+            require_package("diffusers", extra="diffusion")
         super().__init__(config)
         config.validate_features()
         self.config = config
@@ -169,33 +244,67 @@ class CycleManipPolicy(PreTrainedPolicy):
             config.dataset_root, config.dataset_repo_id = str(dataset_meta.root), dataset_meta.repo_id
         self.model = CycleManipModel(config)
         self._set_scales(dataset_stats, dataset_meta)
+        self.ema_model = None
+        if config.ema_decay is not None:
+            # A frozen copy whose weights follow the trained ones; a submodule, so checkpoints and --resume keep
+            # it, and the optimizer never sees it (get_optim_params takes trainable parameters only).
+            self.ema_model = copy.deepcopy(self.model).requires_grad_(False)
+            self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
         self.reset()
 
     def _set_scales(self, dataset_stats, dataset_meta) -> None:
-        """Scales of the STATE inputs (which LeRobot's normaliser passes unchanged), from the dataset; a
-        loaded checkpoint then overwrites them with the saved ones."""
-        c = self.config
+        """Scales of the STATE/ENV inputs (which LeRobot's normaliser passes unchanged) and of relative actions,
+        from the dataset; a loaded checkpoint then overwrites them with the saved ones."""
+        c, m = self.config, self.model
         if dataset_stats and c.recent_key in dataset_stats:
             st = dataset_stats[c.recent_key]
-            self.model.recent_low.copy_(torch.as_tensor(np.asarray(st["min"]), dtype=torch.float32).reshape(-1))
-            self.model.recent_high.copy_(torch.as_tensor(np.asarray(st["max"]), dtype=torch.float32).reshape(-1))
-        if not c.uses_image_history and dataset_stats and c.high_overhead_key in dataset_stats:
+            m.recent_low.copy_(torch.as_tensor(np.asarray(st["min"]), dtype=torch.float32).reshape(-1))
+            m.recent_high.copy_(torch.as_tensor(np.asarray(st["max"]), dtype=torch.float32).reshape(-1))
+        if c.uses_lowdim_history and dataset_stats and c.high_overhead_key in dataset_stats:
+            st = dataset_stats[c.high_overhead_key]
+            m.high_mean.copy_(torch.as_tensor(np.asarray(st["mean"]), dtype=torch.float32).reshape(-1))
+            # a constant entry (a quaternion component that never changes) must not blow up
+            m.high_std.copy_(torch.as_tensor(np.asarray(st["std"]), dtype=torch.float32).reshape(-1).clamp_min(1e-3))
+        elif not c.uses_image_history and not c.uses_lowdim_history and dataset_stats \
+                and c.high_overhead_key in dataset_stats:
             low, high = (np.asarray(dataset_stats[c.high_overhead_key][k], dtype=np.float32) for k in ("min", "max"))
             channels = 6 if low.size % 6 == 0 else 3  # stats are per point: (N, C)
-            n = self.model.points_low.shape[0]
-            self.model.points_low.copy_(torch.from_numpy(low.reshape(-1, channels).min(0)[:n]))
-            self.model.points_high.copy_(torch.from_numpy(high.reshape(-1, channels).max(0)[:n]))
-        if c.use_history and dataset_meta is not None and getattr(dataset_meta, "root", None) is not None:
-            std = pose_difference_std(dataset_meta.root, c.history_key)
-            self.model.history_diff_std.copy_(torch.as_tensor(std))
+            n = m.points_low.shape[0]
+            m.points_low.copy_(torch.from_numpy(low.reshape(-1, channels).min(0)[:n]))
+            m.points_high.copy_(torch.from_numpy(high.reshape(-1, channels).max(0)[:n]))
+        root = getattr(dataset_meta, "root", None) if dataset_meta is not None else None
+        if c.use_history and root is not None:
+            m.history_diff_std.copy_(torch.as_tensor(pose_difference_std(root, c.history_key)))
+        if c.relative_actions and root is not None:
+            mean, std = relative_action_stats(root, c.recent_key, c.horizon)
+            m.action_mean.copy_(torch.as_tensor(mean))
+            m.action_std.copy_(torch.as_tensor(std))
 
     def get_optim_params(self):
         return [p for p in self.parameters() if p.requires_grad]
+
+    def _net(self) -> CycleManipModel:
+        """The weights that act: the moving average once in eval mode (lerobot-eval, rollouts), else the model."""
+        return self.ema_model if self.ema_model is not None and not self.training else self.model
+
+    @torch.no_grad()
+    def _update_ema(self) -> None:
+        # The warm-up keeps the average from being dominated by the random initial weights (decay grows as
+        # (1 + n) / (10 + n) until it reaches ema_decay).
+        n = int(self.ema_updates)
+        decay = min(self.config.ema_decay, (1 + n) / (10 + n))
+        for avg, p in zip(self.ema_model.parameters(), self.model.parameters(), strict=True):
+            avg.lerp_(p.detach(), 1 - decay)
+        for avg, b in zip(self.ema_model.buffers(), self.model.buffers(), strict=True):
+            avg.copy_(b)
+        self.ema_updates += 1
 
     def reset(self):
         """Forget the episode: call at every env reset (lerobot-eval and rollout do)."""
         self._episode = _EpisodeHistory(self.config.max_history)
         self._actions: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
+        self._ensemble = (TemporalEnsemble(self.config.temporal_ensemble_coeff, self.config.horizon)
+                          if self.config.temporal_ensemble_coeff is not None else None)
 
     # ---- training -----------------------------------------------------------------------------------------
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
@@ -204,12 +313,16 @@ class CycleManipPolicy(PreTrainedPolicy):
             raise KeyError("this batch has no per-sample history: the cyclemanip policy trains on batches from "
                            "its own preprocessor (make_cyclemanip_pre_post_processors with the dataset's "
                            "metadata), which lerobot-train builds for --policy.type=cyclemanip")
-        cond, f_lh = self._condition(self.model.encode_high(batch[c.high_overhead_key]), batch)
-        diff_loss = self.model.diffusion_loss(cond, batch[ACTION], batch.get("action_is_pad"))
-        loss = c.diffusion_loss_weight * diff_loss
-        info = {"diffusion_loss": float(diff_loss.detach())}
-        if self.model.progress_head is not None:
-            logits = self.model.progress_head(f_lh)
+        if self.training and self.ema_model is not None:
+            self._update_ema()  # follows the weights of the previous optimizer step
+        model = self.model
+        cond, f_lh = self._condition(model, model.encode_high(batch[c.high_overhead_key]), batch)
+        target = model.actions_to_model(batch[ACTION], batch[c.recent_key][:, -1])
+        head_loss = model.head_loss(cond, target, batch.get("action_is_pad"))
+        loss = c.diffusion_loss_weight * head_loss
+        info = {f"{c.head}_loss": float(head_loss.detach())}
+        if model.progress_head is not None:
+            logits = model.progress_head(f_lh)
             label = batch[PROGRESS_LABEL].long().to(logits.device)
             progress_loss = F.cross_entropy(logits, label)
             loss = loss + c.progress_loss_weight * progress_loss
@@ -221,19 +334,21 @@ class CycleManipPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """(B, n_action_steps, action_dim) from a batch in the training layout (histories attached)."""
-        c = self.config
-        cond, _ = self._condition(self.model.encode_high(batch[c.high_overhead_key]), batch)
-        return self.model.sample(cond, noise)[:, : c.n_action_steps]
+        c, net = self.config, self._net()
+        cond, _ = self._condition(net, net.encode_high(batch[c.high_overhead_key]), batch)
+        chunk = net.actions_from_model(net.predict_chunk(cond, noise), batch[c.recent_key][:, -1])
+        return chunk[:, : c.n_action_steps]
 
     @torch.no_grad()
     def current_progress(self) -> Tensor | None:
         """(B,) the progress head's estimate for the current episode so far (expected bin centre in [0, 1]);
         None without the head or before the first frame. For visualisation: actions never depend on it."""
-        if self.model.progress_head is None or self._episode.frames == 0:
+        net = self._net()
+        if net.progress_head is None or self._episode.frames == 0:
             return None
         c = self.config
-        _, f_lh = self._condition(*self._episode_batch(self._last_tasks))
-        probs = self.model.progress_head(f_lh).softmax(-1)
+        _, f_lh = self._condition(net, *self._episode_batch(self._last_tasks))
+        probs = net.progress_head(f_lh).softmax(-1)
         centres = (torch.arange(c.progress_bins, device=probs.device) + 0.5) / c.progress_bins
         return probs @ centres
 
@@ -242,18 +357,18 @@ class CycleManipPolicy(PreTrainedPolicy):
         for key in {c.recent_key, c.high_overhead_key} | ({c.history_key} if c.use_history else set()):
             if key not in batch:
                 raise KeyError(f"select_action needs {key!r} in the observation (got {sorted(batch)})")
-        ep.high.append(self.model.encode_high(batch[c.high_overhead_key]))
+        ep.high.append(self._net().encode_high(batch[c.high_overhead_key]))
         ep.recent = (ep.recent + [batch[c.recent_key]])[-c.n_recent:]
         if c.use_history:
             ep.history.append(batch[c.history_key])
         ep.frames += 1
 
-    def _condition(self, high_feats: Tensor, inputs: dict) -> tuple[Tensor, Tensor]:
-        """(UNet condition, f_lh) from encoded high-overhead frames and the rest of a training-layout batch."""
+    def _condition(self, net: CycleManipModel, high_feats: Tensor, inputs: dict) -> tuple[Tensor, Tensor]:
+        """(head condition, f_lh) from encoded high-overhead frames and the rest of a training-layout batch."""
         c = self.config
         history = inputs.get(c.history_key) if c.use_history else None
         pad = inputs.get(pad_key(c.history_key)) if c.use_history else None
-        return self.model.condition(high_feats, inputs[c.recent_key], history, pad, inputs.get("task"))
+        return net.condition(high_feats, inputs[c.recent_key], history, pad, inputs.get("task"))
 
     def _episode_batch(self, tasks) -> tuple[Tensor, dict]:
         """The current decision's encoded high-overhead frames and the rest of its inputs in the training
@@ -271,12 +386,17 @@ class CycleManipPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
-        """One (B, action_dim) action; a new chunk is predicted every n_action_steps calls."""
-        c = self.config
+        """One (B, action_dim) action: a new chunk every n_action_steps calls, or with temporal ensembling a
+        chunk every call, averaged with the earlier chunks' predictions for now."""
+        c, net = self.config, self._net()
         self._remember(batch)
         self._last_tasks = batch.get("task")
-        if not self._actions:
-            cond, _ = self._condition(*self._episode_batch(batch.get("task")))
-            chunk = self.model.sample(cond, noise)[:, : c.n_action_steps]
-            self._actions.extend(chunk.transpose(0, 1))
+        if self._ensemble is None and self._actions:
+            return self._actions.popleft()
+        high, inputs = self._episode_batch(batch.get("task"))
+        cond, _ = self._condition(net, high, inputs)
+        chunk = net.actions_from_model(net.predict_chunk(cond, noise), batch[c.recent_key])
+        if self._ensemble is not None:
+            return self._ensemble.update(chunk)
+        self._actions.extend(chunk[:, : c.n_action_steps].transpose(0, 1))
         return self._actions.popleft()

@@ -10,7 +10,7 @@ holds the current frame of every key plus each sample's global `index`; the step
     history_key        (B, D)        -> (B, L, D)   all frames back to the episode start, most recent first,
                                                     with `<history_key>_is_pad` (B, L)
     recent_key         (B, D)        -> (B, R, D)   the last R frames, oldest first
-    high_overhead_key  (B, N, C) or (B, C, H, W)
+    high_overhead_key  (B, N, C), (B, C, H, W) or (B, D)
                                      -> (B, K, ...) the K frames `history_indices(t, K)` of the sample's episode
     action             (B, A)        -> (B, H, A)   the next H = horizon actions, with `action_is_pad` (B, H)
 and adds `progress_label` (B,), floor(10 (c + 1) / T). It runs in the training process after the
@@ -56,6 +56,7 @@ class CycleManipHistoryStep(ProcessorStep):
     recent_key: str = "observation.state"
     high_overhead_key: str = "observation.point_cloud"
     high_is_image: bool = False
+    high_is_lowdim: bool = False  # a 1-D key (observation.environment_state): gathered from memory like the rest
     use_history: bool = True
     n_high_frames: int = 6
     high_sampling: str = "binary"
@@ -75,6 +76,7 @@ class CycleManipHistoryStep(ProcessorStep):
         return cls(dataset_root=None if dataset_root is None else str(dataset_root), repo_id=repo_id,
                    history_key=config.history_key, recent_key=config.recent_key,
                    high_overhead_key=config.high_overhead_key, high_is_image=config.uses_image_history,
+                   high_is_lowdim=config.uses_lowdim_history,
                    use_history=config.use_history, n_high_frames=config.n_high_frames,
                    high_sampling=config.high_sampling, max_history=config.max_history,
                    n_recent=config.n_recent, num_points=config.num_points,
@@ -86,7 +88,7 @@ class CycleManipHistoryStep(ProcessorStep):
             self._store = EpisodeHistoryStore(
                 self.dataset_root, self.history_key, self.recent_key,
                 None if self.high_is_image else self.high_overhead_key, self.num_points, self.point_channels,
-                ACTION if self.horizon > 0 else None)
+                ACTION if self.horizon > 0 else None, high_is_lowdim=self.high_is_lowdim)
             if self.high_is_image:
                 self._video = VideoHistory(self.dataset_root, self.repo_id or "local/dataset",
                                            self.high_overhead_key)
@@ -109,6 +111,8 @@ class CycleManipHistoryStep(ProcessorStep):
         rows = store.high_rows(index, self.n_high_frames, self.high_sampling)
         if self.high_is_image:
             obs[self.high_overhead_key] = self._video.frames(rows, store)
+        elif self.high_is_lowdim:
+            obs[self.high_overhead_key] = torch.from_numpy(store.columns[self.high_overhead_key][rows])
         else:
             obs[self.high_overhead_key] = torch.from_numpy(store.points[rows])
         comp[PROGRESS_LABEL] = torch.from_numpy(store.progress(index, self.progress_bins))

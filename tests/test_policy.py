@@ -133,7 +133,7 @@ def test_ablation_configs_change_the_model(dataset):
     _, no_history, _, _ = build(dataset, use_history=False)
     assert full.model.progress_head is not None and no_progress.model.progress_head is None
     assert not hasattr(no_history.model, "history_encoder") and no_history.model.progress_head is None
-    assert no_history.config.n_high_frames == 1 and no_history.config.n_recent == 1
+    assert no_history.config.n_high_frames == 2 and no_history.config.n_recent == 2  # a short window
     count = lambda p: sum(x.numel() for x in p.parameters())  # noqa: E731
     assert count(no_history) < count(no_progress) < count(full)
     ds, no_language, pre, _ = build(dataset, language_encoder="none")
