@@ -228,14 +228,36 @@ def length_at(agreement: dict, n: int) -> str:
     return f"{row['mean_length']:.0f}{suffix}"
 
 
+def hand_written_sections(text: str) -> tuple[list[str], list[str]]:
+    """The "## " sections of an existing task page that are not a task's (written by hand, e.g. the
+    observations and the rest test): those above the first task's and those below the last one's, as
+    lines, so that a rerun keeps them where they were (one between two tasks would be lost)."""
+    sections, current = [], None
+    for line in text.splitlines():
+        if line.startswith("## "):
+            current = [line]
+            sections.append(current)
+        elif current is not None:
+            current.append(line)
+    is_task = [sec[0][3:].strip() in TASKS for sec in sections]
+    if not any(is_task):
+        return [], [line for sec in sections for line in sec]
+    first, last = is_task.index(True), len(is_task) - 1 - is_task[::-1].index(True)
+    above = [line for sec in sections[:first] for line in sec]
+    below = [line for sec in sections[last + 1:] for line in sec]
+    return above, below
+
+
 def write_task_page(results: dict) -> None:
+    page = DOCS / "tasks.md"
+    above, below = hand_written_sections(page.read_text()) if page.exists() else ([], [])
     lines = ["# The tasks", "",
              "Every task runs on the same workcell: two AgileX Piper arms (6 joints + gripper) on 15 cm "
              "pedestals behind a table, 500 Hz physics, 20 Hz control, a head camera. In one-arm tasks the arm "
              "that works is drawn from the seed (the objects are placed on its side) and the other stays at "
              "home; the `arms` row of each task says which arms it uses. "
              "Expert lengths are measured by `python benchmarks/sim_bench.py` (control steps until the end "
-             "condition holds, mean over episodes).", ""]
+             "condition holds, mean over episodes).", ""] + above
     for task, cls in sorted(TASKS.items()):
         a = results["agreement"][task]
         lines += [f"## {task}", "", f"![{task}]({results['pictures'][task]})", "",
@@ -249,7 +271,8 @@ def write_task_page(results: dict) -> None:
                   "", "| N | " + " | ".join(str(n) for n in range(1, 9)) + " |", "|---|" + "---|" * 8,
                   "| expert length (steps) | " + " | ".join(length_at(a, n) for n in range(1, 9)) + " |",
                   ""]
-    (DOCS / "tasks.md").write_text("\n".join(lines))
+    text = "\n".join(lines + below)
+    page.write_text(text if text.endswith("\n") else text + "\n")
 
 
 def main() -> None:

@@ -1,10 +1,12 @@
 """The gymnasium environment shared by all cyclic tasks.
 
 Observations (selected by `obs_type`, like gym-aloha):
-    "state":        agent_pos (14) and ee_pose (16)
+    "state":        agent_pos (14), ee_pose (16) and environment_state (16 per key object of the task:
+                    pose, z-axis and offsets from both tcps; see gym_cyclemanip/environment_state.py)
     "pixels":       + pixels: {"head": H x W x 3 uint8}
     "point_cloud":  + point_cloud: (n_points, 6) float32, world-frame xyz (m) and rgb in [0, 1]
     "all":          pixels and point_cloud
+Every obs_type has agent_pos, ee_pose and environment_state; environment_state_dim(task) gives its size.
 Action: 14-D absolute joint targets [left joint1..6, left gripper, right joint1..6, right gripper],
 gripper = finger travel in metres (0 closed .. 0.04 open).
 
@@ -22,6 +24,7 @@ from gymnasium import spaces
 
 from gym_cyclemanip.camera import RGBDCamera
 from gym_cyclemanip.counting import CycleReport
+from gym_cyclemanip.environment_state import environment_state, environment_state_dim
 from gym_cyclemanip.instructions import make_instruction
 from gym_cyclemanip.piper import GRIPPER_MAX
 from gym_cyclemanip.scene import CONTROL_HZ, HEAD_CAMERA, TABLE_Z, build_scene
@@ -57,6 +60,7 @@ class CycleManipEnv(gym.Env):
         obs = {
             "agent_pos": spaces.Box(-np.inf, np.inf, (14,), np.float64),
             "ee_pose": spaces.Box(-np.inf, np.inf, (16,), np.float64),
+            "environment_state": spaces.Box(-np.inf, np.inf, (environment_state_dim(self.task_cls),), np.float64),
         }
         if obs_type in ("pixels", "all"):
             obs["pixels"] = spaces.Dict(
@@ -144,7 +148,8 @@ class CycleManipEnv(gym.Env):
         return self._camera
 
     def _observation(self) -> dict:
-        obs = {"agent_pos": self.wc.joint_vector(), "ee_pose": self.wc.ee_pose()}
+        obs = {"agent_pos": self.wc.joint_vector(), "ee_pose": self.wc.ee_pose(),
+               "environment_state": environment_state(self.cyclic_task, self.wc)}
         if self.obs_type == "state":
             return obs
         rgb, depth = self._cam().render(self.wc.data)

@@ -37,6 +37,10 @@ from pathlib import Path
 BIN = Path(sys.executable).parent
 METHODS = ("cyclemanip", "cyclemanip_no_progress", "cyclemanip_no_history", "cyclemanip_diffusion", "diffusion",
            "act")
+# Relative training cost at the cpu preset (measured: stock diffusion's loader answers 4 delta queries per
+# sample), to start the long trainings first when several run side by side.
+COST_RANK = {"diffusion": 6, "act": 5, "cyclemanip_diffusion": 4, "cyclemanip": 3, "cyclemanip_no_progress": 2,
+             "cyclemanip_no_history": 1}
 USES_LANGUAGE = {"cyclemanip": True, "cyclemanip_no_progress": True, "cyclemanip_no_history": True,
                  "cyclemanip_diffusion": True, "diffusion": False, "act": False}
 
@@ -80,19 +84,22 @@ _ACT_ENSEMBLED = ["--policy.chunk_size=8", "--policy.n_action_steps=1", "--polic
                   "--policy.pretrained_backbone_weights=null"]
 
 PRESETS = {
-    "smoke": Preset(demos=4, steps=4, batch_size=4, eval_episodes=2, image_size=64, n_points=256, save_freq=4,
-                    episode_length=30,
-                    cyclemanip=["--policy.preset=cpu", "--policy.down_dims=[32,64]", "--policy.num_points=64"],
-                    diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64]",
-                               "--policy.spatial_softmax_num_keypoints=8"],
-                    act=[*_ACT_COMMON, "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
+    # The cpu preset's pipeline in minutes (state-only noisy data, parallel trainings), at toy sizes; it
+    # checks the pipeline and asserts nothing about success.
+    "smoke": Preset(demos=8, steps=4, batch_size=4, eval_episodes=2, save_freq=4, episode_length=30,
+                    state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
+                    method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
+                    cyclemanip=["--policy.preset=cpu_state", "--policy.fusion_dim=32", "--policy.regression_hidden=32",
+                                "--policy.history_d_model=16", "--policy.history_ff=32", "--policy.down_dims=[32,64]"],
+                    diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64]"],
+                    act=[*_ACT_ENSEMBLED, "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
                          "--policy.n_encoder_layers=1", "--policy.n_vae_encoder_layers=1", "--policy.latent_dim=8"]),
     # Issue 11 (notes/learning-in-sim.md): state-only data (object state, no rendering), half of it
     # noise-injected, the `cpu_state` cyclemanip (regression head, relative actions, temporal ensembling, EMA);
     # every method the same data, steps and batch; two trainings at a time on one thread each. Stock diffusion
     # keeps its UNet (smallest LeRobot widths that train stably here) and ACT gets LeRobot's temporal
     # ensembling, the same smoothing cyclemanip executes with.
-    "cpu": Preset(demos=480, steps=10_000, batch_size=128, eval_episodes=48, eval_batch=8, save_freq=2500,
+    "cpu": Preset(demos=480, steps=10_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=2500,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
                   cyclemanip=["--policy.preset=cpu_state"],
@@ -330,8 +337,12 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
                          "preset": preset_name, "obs": _obs_description(method, preset),
                          "head": _head(method, preset)})
     (out / "results.json").write_text(json.dumps(rows, indent=2))
+    data = (f"{preset.demos} demonstrations per task (N = 1..8 evenly"
+            + (f"; {preset.noise_fraction:.0%} of them noise-injected, sigma {preset.noise} rad" if preset.noise else "")
+            + ("; state only: no rendering, the policies see the simulator's object state" if preset.state_only
+               else "") + ")")
     lines = [f"# cyclemanip bench, preset `{preset_name}`", "",
-             f"{preset.demos} demonstrations per task (N = 1..8 evenly), {preset.steps} training steps at batch "
+             f"{data}, {preset.steps} training steps at batch "
              f"{preset.batch_size} for every method, {preset.eval_episodes} evaluation episodes per task and method "
              "(seeds 1000.., N = 1 + seed mod 8). Suc = episodes with exactly N cycles and the end condition met; "
              "Cyc = mean |counted - N|. Settings: settings.json.", "",
@@ -452,31 +463,35 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
             raise SystemExit(f"error: {out} holds a bench with other settings (preset {old['preset']!r}); "
                              "use a new --out folder (nothing was changed)")
     previous.write_text(json.dumps(settings, indent=2))
-    efficiency = {}
+    roots = {task: dataset_for(task, out, preset) for task in tasks}
+    jobs = [(task, m) for task in tasks for m in methods if preset.runs(task, m)]
     for task in tasks:
-        root = dataset_for(task, out, preset)
-        todo = [m for m in methods if preset.runs(task, m)]
-        for skipped in sorted(set(methods) - set(todo)):
+        for skipped in (m for m in methods if not preset.runs(task, m)):
             print(f"[bench] {skipped} runs only on {', '.join(preset.method_tasks[skipped])}: not on {task}", flush=True)
 
-        def train_and_evaluate(method, task=task, root=root):
-            ckpt = train(task, method, root, out, preset, device)
-            evaluate(task, method, ckpt, out, preset, device)
-            return ckpt
+    def train_and_evaluate(job):
+        task, method = job
+        ckpt = train(task, method, roots[task], out, preset, device)
+        evaluate(task, method, ckpt, out, preset, device)
+        return ckpt
 
-        # Threads only wait on lerobot-train / cyclemanip eval subprocesses; `parallel` of them run at once.
-        with ThreadPoolExecutor(max_workers=max(1, preset.parallel)) as pool:
-            ckpts = dict(zip(todo, pool.map(train_and_evaluate, todo), strict=True))
-        for method, ckpt in ckpts.items():
-            if method not in efficiency:  # measured once per method, on the first task that runs it
-                log = out / "train" / task / f"{method}.log"
-                curve = training_curve(log)[1:] or training_curve(log)
-                mem_file = out / "train" / task / f"{method}.memory.json"
-                efficiency[method] = {
-                    "params": _params(log),
-                    "train_step_s": sum(r.get("updt_s", 0) + r.get("data_s", 0) for r in curve) / max(len(curve), 1),
-                    "peak_rss_mb": json.loads(mem_file.read_text())["peak_rss_mb"] if mem_file.exists() else 0.0,
-                    "select_action_ms": select_action_latency_ms(ckpt, root)}
+    # Threads only wait on lerobot-train / cyclemanip eval subprocesses; `parallel` of them run at once, the
+    # longest first (so that the last one to finish is a short one), over every task's jobs together.
+    order = sorted(jobs, key=lambda j: -COST_RANK.get(j[1], 0))
+    with ThreadPoolExecutor(max_workers=max(1, preset.parallel)) as pool:
+        ckpts = dict(zip(order, pool.map(train_and_evaluate, order), strict=True))
+    efficiency = {}
+    for task, method in jobs:
+        if method in efficiency:  # measured once per method, on the first task that runs it
+            continue
+        log = out / "train" / task / f"{method}.log"
+        curve = training_curve(log)[1:] or training_curve(log)
+        mem_file = out / "train" / task / f"{method}.memory.json"
+        efficiency[method] = {
+            "params": _params(log),
+            "train_step_s": sum(r.get("updt_s", 0) + r.get("data_s", 0) for r in curve) / max(len(curve), 1),
+            "peak_rss_mb": json.loads(mem_file.read_text())["peak_rss_mb"] if mem_file.exists() else 0.0,
+            "select_action_ms": select_action_latency_ms(ckpts[(task, method)], roots[task])}
     rows = write_results(out, tasks, methods, preset_name, preset, efficiency)
     plot(out, tasks, methods, rows)
     print((out / "results.md").read_text())

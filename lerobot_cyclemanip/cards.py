@@ -15,6 +15,7 @@ from string import Template
 
 import numpy as np
 
+from gym_cyclemanip.environment_state import environment_state_dim
 from gym_cyclemanip.tasks import TASKS
 
 CARD_TAGS = ["cyclemanip", "cyclic-manipulation", "mujoco", "simulation", "piper"]
@@ -22,6 +23,16 @@ CARD_TAGS = ["cyclemanip", "cyclic-manipulation", "mujoco", "simulation", "piper
 
 def _template(name: str) -> str:
     return (importlib.resources.files("lerobot_cyclemanip.datasets_cards") / name).read_text()
+
+
+def kept_fractions(episodes: list[dict]) -> dict:
+    """Kept episodes / seeds tried, for noisy and clean episodes separately (None where there were none)."""
+    out = {}
+    for kind, noisy in (("noisy", True), ("clean", False)):
+        eps = [e for e in episodes if bool(e.get("noisy", False)) == noisy]
+        tried = sum(int(e.get("attempts", len(e.get("skipped_attempts", [])) + 1)) for e in eps)
+        out[kind] = round(len(eps) / tried, 4) if eps else None
+    return out
 
 
 def cycle_statistics(episodes: list[dict]) -> dict:
@@ -37,6 +48,8 @@ def cycle_statistics(episodes: list[dict]) -> dict:
         "length": {"min": int(lengths.min()), "mean": float(lengths.mean()), "max": int(lengths.max())},
         "agreement": agree / len(episodes),
         "skipped_seeds": sum(len(e.get("skipped_attempts", [])) for e in episodes),
+        "noisy_episodes": sum(bool(e.get("noisy", False)) for e in episodes),
+        "kept_fraction": kept_fractions(episodes),
         "per_n": {n: {"episodes": len(v), "mean_length": float(np.mean(v)), "min": min(v), "max": max(v)}
                   for n, v in sorted(by_n.items())},
     }
@@ -50,7 +63,53 @@ def format_statistics(stats: dict, task: str) -> str:
              "   N  episodes  mean length  min  max"]
     for n, s in stats["per_n"].items():
         lines.append(f"  {n:>2}  {s['episodes']:>8}  {s['mean_length']:>11.1f}  {s['min']:>3}  {s['max']:>3}")
+    lines.append(f"kept fraction (kept episodes / seeds tried): {_kept_text(stats)}")
     return "\n".join(lines)
+
+
+def _kept_percent(stats: dict) -> str:
+    kept = stats["kept_fraction"]
+    return ", ".join(f"{kind} {100 * kept[kind]:.1f}%" for kind in ("noisy", "clean") if kept[kind] is not None)
+
+
+def _kept_text(stats: dict) -> str:
+    return f"{_kept_percent(stats)} ({stats['noisy_episodes']} of {stats['episodes']} episodes noise-injected)"
+
+
+def _demonstrations_text(plan, stats: dict) -> str:
+    """How the demonstrations were executed: noise injection, the still ending, state only."""
+    sigma = getattr(plan, "noise_sigma", 0.0)
+    lines = []
+    if sigma > 0:
+        lines.append(f"- **Noise-injected (DART):** {stats['noisy_episodes']} of {stats['episodes']} episodes "
+                     f"were executed with Ornstein-Uhlenbeck noise on the 12 arm joints (stationary std "
+                     f"{sigma} rad, correlation {plan.noise_rho} per step, share {plan.noise_fraction}), "
+                     f"switched off once the expert's plan had finished. Their `action` column is the clean "
+                     f"expert action, their observations are those of the noisy execution. Only episodes the "
+                     f"evaluator accepted were kept, of the seeds tried: {_kept_percent(stats)}.")
+    else:
+        lines.append("- **Clean:** every episode was executed exactly as the expert planned it.")
+    hold = getattr(plan, "hold_steps", 0)
+    if hold:
+        lines.append(f"- **Still ending:** after the end condition held, {hold} more frames of the expert "
+                     f"holding its final target were recorded.")
+    if getattr(plan, "state_only", False):
+        lines.append("- **State only:** simulated without rendering; there is no video and no point cloud.")
+    return "\n".join(lines)
+
+
+def _column_rows(plan) -> str:
+    """The rows of the observation columns that this dataset has."""
+    task = TASKS[plan.task]
+    bodies = ", ".join(task.state_bodies)
+    rows = [f"| `observation.environment_state` | float32 ({environment_state_dim(task)}) | per key object "
+            f"({bodies}): xyz, quaternion wxyz, z-axis, xyz minus left tcp, xyz minus right tcp (simulator "
+            f"state; see the column's names) |"]
+    if not getattr(plan, "state_only", False):
+        rows += [f"| `observation.images.head` | video {plan.image_size} x {plan.image_size} | head-camera RGB |",
+                 f"| `observation.point_cloud` | float32 ({plan.n_points}, 6) | head depth camera, world-frame "
+                 f"xyz (m) + rgb in [0, 1], cropped to the workspace |"]
+    return "\n".join(rows)
 
 
 def render_description(plan, episodes: list[dict], command: str | None) -> str:
@@ -72,9 +131,14 @@ def render_description(plan, episodes: list[dict], command: str | None) -> str:
         len_max=stats["length"]["max"],
         agreement=f"{100 * stats['agreement']:.1f}%",
         skipped=stats["skipped_seeds"],
+        kept=_kept_text(stats),
         per_n_rows=rows,
         image_size=plan.image_size,
         n_points=plan.n_points,
+        observation_rows=_column_rows(plan),
+        demonstrations=_demonstrations_text(plan, stats),
+        obs_settings=("state only (no rendering)" if getattr(plan, "state_only", False)
+                      else f"image {plan.image_size} px, {plan.n_points} points"),
         object_body=task.object_body,
         example_instruction=episodes[0]["instruction"],
         command=command or f"cyclemanip generate --task {plan.task} --episodes {plan.episodes} "

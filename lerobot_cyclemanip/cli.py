@@ -2,10 +2,12 @@
 
     cyclemanip generate --task bottle_shaking --episodes 100 --cycles 1-8 --root DIR --repo-id ORG/NAME
                         [--workers 2] [--seed 0] [--push-to-hub] [--overwrite]
+                        [--state-only] [--noise SIGMA [--noise-fraction F] [--noise-rho R]] [--hold-steps 20]
     cyclemanip stats --root DIR [--plot F]   cycle statistics of a generated dataset (and a PNG)
     cyclemanip push --root DIR --repo-id ORG/NAME [--private]
     cyclemanip generate --task all ...       one dataset per task, in ROOT/<task>
-    cyclemanip demo [--out DIR]              a small dataset of each task, then its statistics
+    cyclemanip demo [--out DIR]              a small dataset of each task, its statistics, then a shipped
+                                             trained policy on a fresh seed (video, report, rerun file)
     cyclemanip tasks                         the registered tasks
     cyclemanip annotate --dataset DIR [--task T] [--source auto|marks|detector] [--output DIR]
                                              per-frame cycle labels for a recorded dataset
@@ -48,13 +50,21 @@ def _generate(args) -> int:
         cycles = parse_cycles(args.cycles)
     except ValueError as err:
         raise SystemExit(f"error: {err}") from None
+    if args.noise_fraction is not None and not args.noise:
+        raise SystemExit("error: --noise-fraction needs --noise SIGMA (the noise's std in rad, e.g. 0.02)")
+    noise_fraction = (1.0 if args.noise_fraction is None else args.noise_fraction) if args.noise else 0.0
     base_root = Path(args.root) if args.root else Path("datasets") / args.repo_id.replace("/", "__")
     # --task all: one dataset per task, in ROOT/<task>, named REPO_ID_<task>.
     jobs = ([(t, base_root / t, f"{args.repo_id}_{t}") for t in sorted(tasks)] if args.task == "all"
             else [(args.task, base_root, args.repo_id)])
     for task, root, repo_id in jobs:
-        plan = GenerationPlan(task=task, episodes=args.episodes, cycles=cycles, repo_id=repo_id,
-                              seed=args.seed, image_size=args.image_size, n_points=args.n_points)
+        try:
+            plan = GenerationPlan(task=task, episodes=args.episodes, cycles=cycles, repo_id=repo_id,
+                                  seed=args.seed, image_size=args.image_size, n_points=args.n_points,
+                                  state_only=args.state_only, noise_sigma=args.noise, noise_rho=args.noise_rho,
+                                  noise_fraction=noise_fraction, hold_steps=args.hold_steps)
+        except ValueError as err:
+            raise SystemExit(f"error: {err}") from None
         try:
             generate(plan, root, workers=args.workers, overwrite=args.overwrite, command=_command_line())
         except (FileExistsError, RuntimeError) as err:
@@ -75,6 +85,10 @@ def _print_stats(root: Path) -> None:
 
     record = load_generation_record(root)
     print(format_statistics(cycle_statistics(record["episodes"]), record["plan"]["task"]))
+    if record.get("seconds"):
+        n = len(record["episodes"])
+        print(f"generated in {record['seconds']:.1f} s with {record['workers']} workers "
+              f"({n / record['seconds']:.2f} episodes/s)" + (", state only" if record.get("state_only") else ""))
 
 
 def _stats(args) -> int:
@@ -103,11 +117,24 @@ def _push(args) -> int:
 
 
 def _demo(args) -> int:
-    """The README's main job: a small dataset of every task, generated and summarised."""
-    return _generate(argparse.Namespace(
-        task="all", episodes=args.episodes, cycles="1-8", root=args.out, repo_id="local/cyclemanip",
-        workers=args.workers, seed=0, image_size=224, n_points=1024, overwrite=True, push_to_hub=False,
-        private=False))
+    """The README's main job: a small dataset of every task, generated and summarised, then a shipped
+    trained policy in closed loop on a fresh seed (video, cycle report, rerun recording)."""
+    import random
+
+    from lerobot_cyclemanip.showcase import run_showcase
+
+    _generate(argparse.Namespace(
+        task="all", episodes=args.episodes, cycles="1-8", root=str(Path(args.out) / "datasets"),
+        repo_id="local/cyclemanip", workers=args.workers, seed=0, image_size=224, n_points=1024, overwrite=True,
+        push_to_hub=False, private=False, state_only=False, noise=0.0, noise_fraction=None, noise_rho=0.9,
+        hold_steps=20))
+    # A seed far from the bench's evaluation seeds (1000..) and unrelated to the dataset seeds.
+    seed = args.policy_seed if args.policy_seed is not None else random.randrange(100_000, 1_000_000)
+    try:
+        run_showcase(args.policy_task, seed, Path(args.out))
+    except FileNotFoundError as err:
+        raise SystemExit(f"error: {err}") from None
+    return 0
 
 
 def _list_tasks(_args) -> int:
@@ -190,6 +217,23 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--image-size", type=int, default=224)
     g.add_argument("--n-points", type=int, default=1024)
     g.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --root")
+    g.add_argument("--state-only", action="store_true",
+                   help="no rendering: no video and no point cloud, only joints, end-effector poses and "
+                        "observation.environment_state (much faster, small on disk)")
+    g.add_argument("--noise", type=float, default=0.0, metavar="SIGMA",
+                   help="noise-injected (DART) demonstrations: execute the expert's action plus "
+                        "Ornstein-Uhlenbeck/AR(1) noise on the 12 arm joints, n_t = rho n_(t-1) + "
+                        "SIGMA sqrt(1 - rho^2) eps_t, whose stationary std is SIGMA (rad; e.g. 0.02); off "
+                        "once the expert's plan has finished. The recorded action is the clean expert "
+                        "action; only episodes the evaluator accepts are kept. Default 0: no noise")
+    g.add_argument("--noise-fraction", type=float, default=None, metavar="F",
+                   help="with --noise: share of noisy episodes, spread evenly over the episodes and over "
+                        "the counts N (default 1: all)")
+    g.add_argument("--noise-rho", type=float, default=0.9, metavar="R",
+                   help="with --noise: correlation of the noise from one 50 ms step to the next (default 0.9)")
+    g.add_argument("--hold-steps", type=int, default=20,
+                   help="still frames recorded after each episode's end, the expert holding its final "
+                        "target (default 20 = 1 s)")
     g.add_argument("--push-to-hub", action="store_true")
     g.add_argument("--private", action="store_true", help="with --push-to-hub: a private Hub repo")
     g.set_defaults(func=_generate)
@@ -206,8 +250,11 @@ def build_parser() -> argparse.ArgumentParser:
     u.set_defaults(func=_push)
 
     d = sub.add_parser("demo", help="generate a small dataset of every task and print its statistics "
-                                    "(= generate --task all --episodes 16 --overwrite)")
+                                    "(= generate --task all --episodes 16 --overwrite into OUT/datasets), then "
+                                    "run a shipped trained policy on a fresh seed (video, report, rerun file)")
     d.add_argument("--out", default="outputs/demo")
+    d.add_argument("--policy-task", default="bottle_shaking", help="whose shipped checkpoint to run")
+    d.add_argument("--policy-seed", type=int, help="the episode's seed (default: a random fresh one)")
     d.add_argument("--episodes", type=int, default=16)
     d.add_argument("--workers", type=int, default=2)
     d.set_defaults(func=_demo)

@@ -3,6 +3,9 @@
 Columns (per frame, 20 fps):
     observation.state        float32 (14)   joint positions [left 6, left gripper, right 6, right gripper]
     observation.ee_pose      float32 (16)   per arm: tcp xyz, quaternion wxyz, gripper travel
+    observation.environment_state
+                             float32 (16 K) the task's K key objects: pose, z-axis, offsets from both tcps
+                                            (gym_cyclemanip/environment_state.py; simulator only)
     observation.images.head  video (H,W,3)  head-camera RGB
     observation.point_cloud  float32 (N,6)  head depth camera, world-frame xyz (m) + rgb [0,1]
     action                   float32 (14)   absolute joint targets
@@ -10,6 +13,7 @@ Columns (per frame, 20 fps):
     cycle.target             int64 (1)      commanded cycles N
     cycle.progress           float32 (1)    frame index / episode length, in [0, 1)
     object.pose              float32 (7)    key object (bottle, hammer) xyz + quaternion wxyz
+A state-only dataset (`generate --state-only`) has no image and no point-cloud column.
 The cycle.* and object.* columns are labels, not observations: LeRobot's processors pass only
 `observation.*` keys to a policy, so stock policies never see them (notes/lerobot-0.6.1.md §4).
 
@@ -21,6 +25,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from gym_cyclemanip.environment_state import environment_state_dim, environment_state_names
 from gym_cyclemanip.workcell import EE_NAMES, JOINT_NAMES
 
 FPS = 20
@@ -29,14 +34,20 @@ VIDEO_KEY = "observation.images.head"
 LABEL_KEYS = ("cycle.count", "cycle.target", "cycle.progress", "object.pose")
 
 
-def dataset_features(image_size: int, n_points: int) -> dict:
-    return {
+def dataset_features(task, image_size: int = 224, n_points: int = 1024, vision: bool = True) -> dict:
+    """The columns of a generated dataset of `task` (name, gym id or class: it sizes environment_state);
+    `vision=False` (state-only) leaves out the video and the point cloud."""
+    feats = {
         "observation.state": {"dtype": "float32", "shape": (14,), "names": list(JOINT_NAMES)},
         "observation.ee_pose": {"dtype": "float32", "shape": (16,), "names": list(EE_NAMES)},
-        VIDEO_KEY: {"dtype": "video", "shape": (image_size, image_size, 3),
-                    "names": ["height", "width", "channels"]},
-        "observation.point_cloud": {"dtype": "float32", "shape": (n_points, 6),
-                                    "names": ["points", "xyzrgb"]},
+        "observation.environment_state": {"dtype": "float32", "shape": (environment_state_dim(task),),
+                                          "names": environment_state_names(task)},
+    }
+    if vision:
+        feats[VIDEO_KEY] = {"dtype": "video", "shape": (image_size, image_size, 3),
+                            "names": ["height", "width", "channels"]}
+        feats["observation.point_cloud"] = {"dtype": "float32", "shape": (n_points, 6), "names": ["points", "xyzrgb"]}
+    return feats | {
         "action": {"dtype": "float32", "shape": (14,), "names": list(JOINT_NAMES)},
         "cycle.count": {"dtype": "int64", "shape": (1,), "names": ["cycles_done"]},
         "cycle.target": {"dtype": "int64", "shape": (1,), "names": ["target_cycles"]},
@@ -48,9 +59,9 @@ def dataset_features(image_size: int, n_points: int) -> dict:
 class EpisodeWriter:
     """Write recorded episodes (RecordedEpisode) into one LeRobotDataset at `root`, finalized on exit."""
 
-    def __init__(self, root: Path, repo_id: str, image_size: int, n_points: int):
-        self.root, self.repo_id = Path(root), repo_id
-        self.features = dataset_features(image_size, n_points)
+    def __init__(self, root: Path, repo_id: str, task, image_size: int, n_points: int, vision: bool = True):
+        self.root, self.repo_id, self.vision = Path(root), repo_id, vision
+        self.features = dataset_features(task, image_size, n_points, vision)
         self._ds = None
 
     def __enter__(self) -> "EpisodeWriter":
@@ -58,7 +69,8 @@ class EpisodeWriter:
 
         # Streaming encoding feeds frames to the AV1 encoder as they come instead of writing PNGs first.
         self._ds = LeRobotDataset.create(repo_id=self.repo_id, fps=FPS, features=self.features, root=self.root,
-                                         robot_type=ROBOT_TYPE, use_videos=True, streaming_encoding=True)
+                                         robot_type=ROBOT_TYPE, use_videos=self.vision,
+                                         streaming_encoding=self.vision)
         return self
 
     def add(self, episode) -> None:

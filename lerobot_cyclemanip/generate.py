@@ -11,6 +11,11 @@ only ROOT.partial/, which the next run discards and redoes.
 
 Episode i commands N = lo + i mod (hi - lo + 1) cycles, so every N gets the same share, and its seed
 depends only on (--seed, i, attempt): the same command gives the same dataset with any --workers.
+
+`--state-only` simulates without rendering (env obs_type "state") and writes no video and no point cloud.
+`--noise SIGMA` executes a share `--noise-fraction` of the episodes with arm-joint noise (recording.py);
+which ones is fixed by the plan (`GenerationPlan.is_noisy`), again independent of the workers. The record
+gives each episode's `noisy` flag and `attempts`, and the kept fraction of noisy and clean attempts.
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass
+from fractions import Fraction
+from math import floor
 from pathlib import Path
 
 from tqdm import tqdm
@@ -36,10 +43,37 @@ class GenerationPlan:
     seed: int = 0
     image_size: int = 224
     n_points: int = 1024
+    state_only: bool = False  # no rendering: no video, no point cloud
+    noise_sigma: float = 0.0  # rad, stationary std of the arm-joint noise; 0: every episode clean
+    noise_rho: float = 0.9
+    noise_fraction: float = 0.0  # share of noisy episodes
+    hold_steps: int = 20  # still frames recorded after each episode's end
+
+    def __post_init__(self):
+        if not self.noise_sigma >= 0:
+            raise ValueError(f"--noise must be >= 0 (rad), got {self.noise_sigma}")
+        if not 0 <= self.noise_rho < 1:
+            raise ValueError(f"--noise-rho must be in [0, 1), got {self.noise_rho}")
+        if not 0 <= self.noise_fraction <= 1:
+            raise ValueError(f"--noise-fraction must be in [0, 1], got {self.noise_fraction}")
+        if self.hold_steps < 0:
+            raise ValueError(f"--hold-steps must be >= 0, got {self.hold_steps}")
 
     def target_cycles(self, index: int) -> int:
         lo, hi = self.cycles
         return lo + index % (hi - lo + 1)
+
+    def is_noisy(self, index: int) -> bool:
+        """Episode `index` is noisy iff floor((j+1) F + p/K) > floor(j F + p/K), where K counts are cycled
+        (index = j K + p: round j, count position p). With one count this is floor((i+1) F) > floor(i F):
+        noisy episodes spread evenly over the indices. The phase p/K spreads them evenly over the counts
+        too: without it, F = 1/2 with 8 counts would make every even N noisy and every odd N clean."""
+        if self.noise_sigma <= 0:
+            return False
+        lo, hi = self.cycles
+        j, p = divmod(index, hi - lo + 1)
+        f, x = Fraction(str(self.noise_fraction)), Fraction(p, hi - lo + 1)
+        return floor((j + 1) * f + x) > floor(j * f + x)
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -64,14 +98,15 @@ _WORKER_ENV = None
 
 
 def quiet_libraries() -> None:
-    """Keep the SVT-AV1 banner and the `datasets` per-episode "Map" bars out of the progress output.
-    libav's one-line "Starting second pass" notice per episode still shows: LeRobot's encoder restores
-    libav's default log callback after every video file, which cannot be overridden from outside."""
+    """Keep the SVT-AV1 banner, libav's per-episode "Starting second pass" notice and the `datasets`
+    per-episode "Map" bars out of the progress output. LeRobot's encoder puts libav's own log callback back
+    after every video file, so PyAV's level alone does not hold; libav's level does (that callback obeys it)."""
     os.environ.setdefault("SVT_LOG", "1")  # errors only
     import av
     import datasets
 
     av.logging.set_level(av.logging.ERROR)
+    av.logging.set_libav_level(av.logging.ERROR)
     datasets.disable_progress_bars()
 
 
@@ -85,27 +120,30 @@ def _worker_init(plan: GenerationPlan) -> None:
     from gym_cyclemanip import gym_id
     from lerobot_cyclemanip.recording import make_env
 
-    _WORKER_ENV = make_env(gym_id(plan.task), plan.image_size, plan.n_points)
+    _WORKER_ENV = make_env(gym_id(plan.task), plan.image_size, plan.n_points, with_vision=not plan.state_only)
 
 
 def _record(args):
-    from lerobot_cyclemanip.recording import record_expert_episode
+    from lerobot_cyclemanip.recording import NoiseSpec, record_expert_episode
 
     plan, index = args
-    return record_expert_episode(_WORKER_ENV, index, plan.target_cycles(index), plan.seed)
+    noise = NoiseSpec(plan.noise_sigma, plan.noise_rho) if plan.is_noisy(index) else None
+    return record_expert_episode(_WORKER_ENV, index, plan.target_cycles(index), plan.seed, noise=noise,
+                                 hold_steps=plan.hold_steps)
 
 
 def _summary(ep) -> dict:
     return {"episode_index": ep.index, "seed": ep.seed, "target_cycles": ep.target_cycles,
             "length": ep.length, "instruction": ep.instruction,
             "counted_cycles": ep.report["counted_cycles"], "cycle_steps": ep.report["cycle_steps"],
+            "noisy": ep.noisy, "attempts": ep.attempts, "end_step": ep.end_step,
             "skipped_attempts": ep.skipped}
 
 
 def generate(plan: GenerationPlan, root: Path, workers: int = 2, overwrite: bool = False,
              command: str | None = None, show_progress: bool = True) -> Path:
     """Generate the dataset of `plan` at `root` (see the module docstring). Returns `root`."""
-    from lerobot_cyclemanip.cards import write_card
+    from lerobot_cyclemanip.cards import kept_fractions, write_card
     from lerobot_cyclemanip.dataset_format import EpisodeWriter
 
     quiet_libraries()
@@ -121,7 +159,8 @@ def generate(plan: GenerationPlan, root: Path, workers: int = 2, overwrite: bool
     episodes = []
     jobs = [(plan, i) for i in range(plan.episodes)]
     ctx = mp.get_context("spawn")
-    writer = EpisodeWriter(data_dir, plan.repo_id, plan.image_size, plan.n_points)
+    writer = EpisodeWriter(data_dir, plan.repo_id, plan.task, plan.image_size, plan.n_points,
+                           vision=not plan.state_only)
     with tqdm(total=plan.episodes, desc=f"{plan.task}", unit="ep", disable=not show_progress,
               file=sys.stderr) as bar, writer:
         with ctx.Pool(processes=max(1, min(workers, plan.episodes)), initializer=_worker_init,
@@ -130,8 +169,13 @@ def generate(plan: GenerationPlan, root: Path, workers: int = 2, overwrite: bool
                 writer.add(ep)
                 episodes.append(_summary(ep))
                 bar.update(1)
+    noise = ({"sigma": plan.noise_sigma, "rho": plan.noise_rho, "fraction": plan.noise_fraction,
+              "joints": "the 12 arm joints (not the grippers)", "recorded_action": "the clean expert action"}
+             if plan.noise_sigma > 0 else None)
     record = {"generator": "lerobot_cyclemanip.generate", "plan": plan.to_json(), "command": command,
-              "seconds": round(time.time() - started, 1), "workers": workers, "episodes": episodes}
+              "seconds": round(time.time() - started, 1), "workers": workers,
+              "state_only": plan.state_only, "hold_steps": plan.hold_steps, "noise": noise,
+              "kept_fraction": kept_fractions(episodes), "episodes": episodes}
     (data_dir / "meta" / "cyclemanip.json").write_text(json.dumps(record, indent=1))
     write_card(data_dir, plan, episodes, command)
     if root.exists():  # --overwrite: the old dataset goes only once the new one is complete

@@ -5,7 +5,10 @@
 `package_name` is LeRobot's default `gym_<type>` = `gym_cyclemanip`, so `gym_id` is
 `gym_cyclemanip/<task>`. The env's observation keys become batch keys through LeRobot's fixed mapping
 (agent_pos -> observation.state, pixels/head -> observation.images.head, any other key k ->
-observation.k), which `features_map` repeats for LeRobot's feature bookkeeping.
+observation.k), which `features_map` repeats for LeRobot's feature bookkeeping. `environment_state`
+(the key objects' poses, every obs_type; its size depends on the task) becomes
+`observation.environment_state`, LeRobot's ENV feature, so `--env.obs_type=state` gives a policy the
+joints, end-effector poses and object state without rendering anything.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from lerobot.envs.configs import EnvConfig
 # Registers the gym ids on import. AsyncVectorEnv workers (forkserver) unpickle this config and so import
 # this module, which is what makes `gym_cyclemanip/<task>` known inside them.
 import gym_cyclemanip  # noqa: F401
+from gym_cyclemanip.environment_state import environment_state_dim
 
 
 @EnvConfig.register_subclass("cyclemanip")
@@ -37,15 +41,21 @@ class CycleManipEnvConfig(EnvConfig):
         "action": "action",
         "agent_pos": "observation.state",
         "ee_pose": "observation.ee_pose",
+        "environment_state": "observation.environment_state",
         "pixels/head": "observation.images.head",
         "point_cloud": "observation.point_cloud",
     })
 
     def __post_init__(self):
+        try:
+            env_dim = environment_state_dim(self.task)
+        except ValueError as err:
+            raise ValueError(f"--env.task: {err}") from None
         self.features = {
             "action": PolicyFeature(type=FeatureType.ACTION, shape=(14,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(14,)),
             "ee_pose": PolicyFeature(type=FeatureType.STATE, shape=(16,)),
+            "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(env_dim,)),
         }
         if self.obs_type in ("pixels", "all"):
             self.features["pixels/head"] = PolicyFeature(type=FeatureType.VISUAL,

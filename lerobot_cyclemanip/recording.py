@@ -3,6 +3,13 @@
 A demonstration is kept only when the physical evaluator agrees with the command: the episode ended by
 the task's end condition and the counted cycles equal N. Otherwise the seed is skipped and the next
 attempt's seed is tried, so a failed demonstration is never recorded.
+
+Two things make the demonstrations learnable rather than only correct (../shared/notes/learning-in-sim.md):
+  * noise injection (DART): in a noisy episode the executed action is the expert's plus AR(1) noise on
+    the 12 arm joints (`ArmNoise`), while the recorded `action` is the clean expert action, so that the
+    frames show the robot off the plan and the labels lead back to it. The noise stops when the plan ends.
+  * a still ending: after the end condition has ended the episode, `hold_steps` more frames of the
+    expert holding its final target, so that a policy sees what resting looks like.
 """
 
 from __future__ import annotations
@@ -16,11 +23,50 @@ import gym_cyclemanip  # noqa: F401  (registers the gym ids)
 from gym_cyclemanip.expert import ExpertPlanningError
 
 MAX_ATTEMPTS = 10
+NOISY_MAX_ATTEMPTS = 30  # a noisy execution fails more often (a missed grasp, a drop); seeds are cheap
+HOLD_STEPS = 20  # still frames recorded after the end (1 s)
+NOISE_RHO = 0.9  # noise correlation per control step: a slow drift (~0.5 s), not jitter
+ARM_JOINTS = np.r_[0:6, 7:13]  # the 12 arm joints of the 14-D action; the grippers get no noise
 
 
 def episode_seed(base_seed: int, episode_index: int, attempt: int) -> int:
     """Seed of an episode's attempt: independent of the worker that runs it, so runs are reproducible."""
     return int(np.random.SeedSequence([base_seed, episode_index, attempt]).generate_state(1)[0])
+
+
+def noise_seed(seed: int) -> np.random.SeedSequence:
+    """Seed of the noise of the attempt with episode seed `seed` (a stream separate from the env's)."""
+    return np.random.SeedSequence([int(seed), 1])
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    sigma: float  # stationary std (rad) of each arm joint's noise
+    rho: float = NOISE_RHO
+
+    def __post_init__(self):
+        if not self.sigma >= 0:
+            raise ValueError(f"noise sigma must be >= 0 (rad), got {self.sigma}")
+        if not 0 <= self.rho < 1:
+            raise ValueError(f"noise rho must be in [0, 1), got {self.rho}")
+
+
+class ArmNoise:
+    """Temporally correlated noise on the arm joints: n_t = rho n_{t-1} + sigma sqrt(1 - rho^2) eps_t, from
+    n = 0, so its stationary std is sigma. `sample(active=False)` adds no new noise and lets n decay, so a
+    noisy episode ends as cleanly as the expert's once the plan has finished."""
+
+    def __init__(self, spec: NoiseSpec, seed: int):
+        self.spec = spec
+        self.rng = np.random.default_rng(noise_seed(seed))
+        self.n = np.zeros(14)
+
+    def sample(self, active: bool = True) -> np.ndarray:
+        rho = self.spec.rho
+        self.n[ARM_JOINTS] *= rho
+        if active:
+            self.n[ARM_JOINTS] += self.spec.sigma * np.sqrt(1 - rho * rho) * self.rng.standard_normal(12)
+        return self.n.copy()
 
 
 @dataclass
@@ -30,12 +76,20 @@ class RecordedEpisode:
     target_cycles: int
     instruction: str
     frames: dict[str, np.ndarray]  # feature name -> (T, ...) array
-    report: dict
+    report: dict  # the evaluator's report after the still ending
     skipped: list[dict] = field(default_factory=list)  # failed attempts: seed and reason
+    noisy: bool = False
+    end_step: int = 0  # control steps until the end condition ended the episode; then come hold_steps frames
+    hold_steps: int = 0
 
     @property
     def length(self) -> int:
         return len(self.frames["action"])
+
+    @property
+    def attempts(self) -> int:
+        """Seeds tried for this episode, the kept one included."""
+        return len(self.skipped) + 1
 
 
 def make_env(task_gym_id: str, image_size: int, n_points: int, with_vision: bool = True) -> gym.Env:
@@ -44,8 +98,15 @@ def make_env(task_gym_id: str, image_size: int, n_points: int, with_vision: bool
 
 
 def record_expert_episode(env: gym.Env, index: int, target_cycles: int, base_seed: int,
-                          max_attempts: int = MAX_ATTEMPTS) -> RecordedEpisode:
-    """Record the demonstration of episode `index`; raises RuntimeError after `max_attempts` failures."""
+                          max_attempts: int | None = None, noise: NoiseSpec | None = None,
+                          hold_steps: int = HOLD_STEPS) -> RecordedEpisode:
+    """Record the demonstration of episode `index`, executed with `noise` if given, and followed by
+    `hold_steps` still frames; raises RuntimeError after `max_attempts` failures (default MAX_ATTEMPTS,
+    NOISY_MAX_ATTEMPTS with noise)."""
+    if max_attempts is None:
+        max_attempts = NOISY_MAX_ATTEMPTS if noise is not None else MAX_ATTEMPTS
+    if hold_steps < 0:
+        raise ValueError(f"hold_steps must be >= 0, got {hold_steps}")
     skipped = []
     base = env.unwrapped
     limit = env.spec.max_episode_steps if env.spec is not None else base.cyclic_task.max_episode_steps
@@ -57,26 +118,36 @@ def record_expert_episode(env: gym.Env, index: int, target_cycles: int, base_see
         except ExpertPlanningError as err:
             skipped.append({"seed": seed, "reason": str(err)})
             continue
-        rows: dict[str, list] = {k: [] for k in ("observation.state", "observation.ee_pose", "action",
+        arm_noise = ArmNoise(noise, seed) if noise is not None else None
+        rows: dict[str, list] = {k: [] for k in ("observation.state", "observation.ee_pose",
+                                                 "observation.environment_state", "action",
                                                  "cycle.count", "object.pose")}
         if "pixels" in obs:
             rows["observation.images.head"] = []
         if "point_cloud" in obs:
             rows["observation.point_cloud"] = []
-        terminated = False
-        for _ in range(limit):
+
+        def record_and_step(obs):
             count = expert.cycles_done  # cycles completed before this frame's action
+            planning = not expert.finished  # the noise stops with the plan
             action = expert.act()
             rows["observation.state"].append(obs["agent_pos"].astype(np.float32))
             rows["observation.ee_pose"].append(obs["ee_pose"].astype(np.float32))
+            rows["observation.environment_state"].append(obs["environment_state"].astype(np.float32))
             if "pixels" in obs:
                 rows["observation.images.head"].append(obs["pixels"]["head"])
             if "point_cloud" in obs:
                 rows["observation.point_cloud"].append(obs["point_cloud"])
-            rows["action"].append(action.astype(np.float32))
+            rows["action"].append(action.astype(np.float32))  # the label is always the clean action
             rows["cycle.count"].append(np.array([count], np.int64))
             rows["object.pose"].append(base.object_pose().astype(np.float32))
-            obs, _, terminated, _, _ = base.step(action)
+            executed = action if arm_noise is None else action + arm_noise.sample(active=planning)
+            obs, _, terminated, _, _ = base.step(executed)
+            return obs, terminated
+
+        terminated = False
+        for _ in range(limit):
+            obs, terminated = record_and_step(obs)
             if terminated:
                 break
         report = base.cycle_report().to_dict()
@@ -86,11 +157,24 @@ def record_expert_episode(env: gym.Env, index: int, target_cycles: int, base_see
                 reason = f"not finished after {limit} steps ({reason})"
             skipped.append({"seed": seed, "reason": reason})
             continue
+        end_step = report["steps"]
+        # The still ending: the env may be stepped after it terminated; the end condition stays met.
+        for _ in range(hold_steps):
+            obs, _ = record_and_step(obs)
+        report = base.cycle_report().to_dict()
+        if not report["success"]:  # a still arm cannot undo a success; if it did, say so and skip
+            skipped.append({"seed": seed, "reason": f"the {hold_steps} still frames after the end broke the "
+                                                    f"success: {report['failure']}"})
+            continue
         frames = {k: np.stack(v) for k, v in rows.items()}
         length = len(frames["action"])
         target = base.target_cycles  # the env may fix the count (MorseTapping: always 9, SOS)
         frames["cycle.target"] = np.full((length, 1), target, np.int64)
         frames["cycle.progress"] = (np.arange(length, dtype=np.float32) / length)[:, None]
-        return RecordedEpisode(index, seed, target, base.task_description, frames, report, skipped)
-    raise RuntimeError(f"episode {index} (N={target_cycles}): the expert failed {max_attempts} seeds in a row; "
-                       f"last reason: {skipped[-1]['reason']}")
+        return RecordedEpisode(index, seed, target, base.task_description, frames, report, skipped,
+                               noisy=noise is not None, end_step=end_step, hold_steps=hold_steps)
+    kind = f"noisy (sigma {noise.sigma} rad, rho {noise.rho}) " if noise is not None else ""
+    hint = ("; a smaller --noise sigma or --noise-fraction keeps more noisy attempts" if noise is not None
+            else "")
+    raise RuntimeError(f"episode {index} (N={target_cycles}): the {kind}expert failed {max_attempts} seeds in a "
+                       f"row; last reason: {skipped[-1]['reason']}{hint}")

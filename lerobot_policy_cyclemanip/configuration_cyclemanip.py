@@ -60,6 +60,11 @@ CPU_STATE_PRESET = {
     "ema_decay": 0.999,
     "fusion_dim": 256,
     "history_ff": 128,
+    # One token per 10 frames (0.5 s; a shake lasts 16 frames, a strike 12) and no dropout: together 2.6x cheaper per step on one core than 5 frames with dropout 0.1 (most of the
+    # history encoder's time was the attention over 60 tokens and dropout's random masks), measured at batch
+    # 128 on this CPU; the dense history still sees every frame through the strided convolution.
+    "history_patch": 10,
+    "history_dropout": 0.0,
     "lowdim_feature_dim": 64,
     "scheduler_warmup_steps": 500,
     "optimizer_lr": 3e-4,

@@ -34,7 +34,7 @@ def test_observation_types(task):
     assert env.render().shape == (96, 96, 3)
     state = make(task, obs_type="state")
     obs, _ = state.reset(seed=3)
-    assert set(obs) == {"agent_pos", "ee_pose"}
+    assert set(obs) == {"agent_pos", "ee_pose", "environment_state"}
     env.close()
 
 

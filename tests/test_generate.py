@@ -42,6 +42,13 @@ def dataset(tmp_path_factory):
     return root, proc
 
 
+def test_progress_output_has_no_encoder_chatter(dataset):
+    # libav's per-video "Starting second pass" notice used to interleave with the progress bar
+    _, proc = dataset
+    lines = [line for line in proc.stderr.replace("\r", "\n").splitlines() if line.strip()]
+    assert lines and all(line.startswith("bottle_shaking:") for line in lines), lines
+
+
 def test_dataset_layout_labels_and_card(dataset):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 

@@ -12,6 +12,7 @@ Life of a task object (one per episode):
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections import deque
 from typing import ClassVar
 
 import mujoco
@@ -20,17 +21,32 @@ import numpy as np
 from gym_cyclemanip.counting import CycleReport, failure_reason
 from gym_cyclemanip.expert import ExpertPlanningError, Segment, SegmentExpert
 from gym_cyclemanip.piper import GRIPPER_MAX
-from gym_cyclemanip.scene import ARM_X, ARMS
+from gym_cyclemanip.scene import ARM_X, ARMS, CONTROL_HZ
 from gym_cyclemanip.workcell import HOME_ARM_Q, Workcell, home_joint_vector
 
 LIFT_DETECT = 0.03  # the object counts as lifted once held and this far above where it rested
 DROP_HEIGHT = 0.02  # an unheld object this far above its rest height is falling or thrown
 DROP_STEPS = 2  # ...for this many control steps in a row (0.1 s; a 10 cm fall lasts 0.14 s)
 REST_SPEED_OBJECT = 0.05  # m/s
-REST_SPEED_ARM = 0.05  # rad/s, largest joint speed
 REST_HEIGHT = 0.02  # the object is back on the table when within this of its rest height
 REST_STEPS = 10  # the end condition must hold this many control steps in a row (0.5 s)
+# An arm is still when, over the last REST_WINDOW control steps, its tcp and its joints stayed put
+# (`RestWindow`; docs/tasks.md, "The end condition's rest test"). Not an instantaneous joint speed: a
+# position target that jitters by a few mrad per step makes the joints' speed jump to ~0.6 rad/s at
+# every step while the arm stays in place, and a learned policy is never stiller than that.
+REST_WINDOW = 10  # control steps (0.5 s): a motion of 2 cm/s covers 1 cm in it
+TCP_REST_RADIUS = 0.015  # m: 5 mrad of joint jitter kept the tcp within 1.05 cm of its window mean;
+#                            an oscillation of 2 cm amplitude strays 2 cm from it
+TCP_REST_SPEED = 0.02  # m/s, the tcp's mean velocity over the window (catches a slow steady drift,
+#                        which the ball misses below 3.3 cm/s); 5 mrad of jitter gave at most 1.7 cm/s
+JOINT_REST_RADIUS = 0.1  # rad (norm over the 6 joints), for what the tcp cannot show: the gripper
+#                          turning about its own axis; 10 mrad of jitter stayed within 0.075
+JOINT_REST_SPEED = 0.1  # rad/s (norm), the joints' mean velocity; 10 mrad of jitter: median 0.055
 TCP_CLEARANCE = 0.03  # after the release, the tcp must be this far above the object's top
+# The experts' withdraw after a release (10 cm up in 1 s). In 0.5 s the open fingers strayed 1.3 cm
+# sideways (the joint-space path 0.7 cm, tracking lag the rest), the pads' whole clearance around a
+# 5 cm bottle: with 5 mrad of joint jitter they knocked the bottle over in 4 of 48 episodes, 0 at 1 s.
+WITHDRAW_STEPS = 20
 
 
 class CyclicTask(ABC):
@@ -49,12 +65,21 @@ class CyclicTask(ABC):
     # monitored like the key object: a fall after handling is a drop, and at the end it must be released,
     # back at its rest height and still. They need not have been lifted (a carrot held down is not).
     extra_held_bodies: ClassVar[tuple[str, ...]] = ()
+    # Bodies whose pose goes into the observation's `environment_state` (gym_cyclemanip.environment_state),
+    # key object first. Default: the monitored bodies, (object_body,) + extra_held_bodies (set in
+    # __init_subclass__); a task overrides it where another body defines the target (the hammer's block).
+    state_bodies: ClassVar[tuple[str, ...]]
     # The key object counts as handled ("lifted") once held this far above its rest height; a task whose
     # object stays on the table (a rolling pin) sets -inf, so that holding it is enough.
     lift_detect: ClassVar[float] = LIFT_DETECT
     # A task whose count is fixed by its definition (MorseTapping: SOS is 9 taps). The env then
     # validates a requested target_cycles and ignores it; info["target_cycles"] reports this number.
     fixed_cycles: ClassVar[int | None] = None
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if "state_bodies" not in cls.__dict__ and hasattr(cls, "object_body"):
+            cls.state_bodies = (cls.object_body, *cls.extra_held_bodies)
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
@@ -126,7 +151,7 @@ class CyclicTask(ABC):
         q, home = self.joint_target, home_joint_vector()
         return [Segment(q(wp[place], 0.0), place_steps, "place"),
                 Segment(q(wp[place], GRIPPER_MAX), 8, "release"),
-                Segment(q(wp["pre"], GRIPPER_MAX), 10, "withdraw"),
+                Segment(q(wp["pre"], GRIPPER_MAX), WITHDRAW_STEPS, "withdraw"),
                 Segment(home, 20, "return"),
                 Segment(home, 12, "rest")]
 
@@ -187,7 +212,7 @@ class CyclicTask(ABC):
         q, home = self.both_target, home_joint_vector()
         return [Segment(q(wps, place, 0.0), place_steps, "place"),
                 Segment(q(wps, place, GRIPPER_MAX), 8, "release"),
-                Segment(q(wps, "pre", GRIPPER_MAX), 10, "withdraw"),
+                Segment(q(wps, "pre", GRIPPER_MAX), WITHDRAW_STEPS, "withdraw"),
                 Segment(home, 20, "return"),
                 Segment(home, 12, "rest")]
 
@@ -223,9 +248,12 @@ class CyclicTask(ABC):
         self._unheld_high = 0
         self._rest_count = 0
         self.end_condition_met = False
-        self._end_why = "the object was never lifted"
+        self._end_why = self._last_break = "the object was never lifted"
         self.step_count = 0
         self.extra_monitors = [HeldBodyMonitor(wc, name) for name in self.extra_held_bodies]
+        # Each arm's stillness, judged over the last REST_WINDOW control steps: (tcp, joints).
+        self.arm_rest = {side: (RestWindow(TCP_REST_RADIUS, TCP_REST_SPEED),
+                                RestWindow(JOINT_REST_RADIUS, JOINT_REST_SPEED)) for side in wc.arms}
 
     def object_pose(self) -> np.ndarray:
         """Key object pose: position (3) and quaternion wxyz (4)."""
@@ -236,6 +264,9 @@ class CyclicTask(ABC):
         """Update the monitor after a control step; call after `wc.step`."""
         self.step_count += 1
         wc = self.wc
+        for side, (tcp, joints) in self.arm_rest.items():
+            tcp.update(wc.tcp(side))
+            joints.update(wc.data.qpos[wc.arms[side].qpos])
         held = wc.held_by_any(self.object_geoms)
         self.held = held
         height = float(wc.data.xpos[self.object_id][2]) - self.rest_z
@@ -250,6 +281,10 @@ class CyclicTask(ABC):
         self.detector_control_step(self.step_count)
         ok, why = self._end_condition(held, height)
         self._rest_count = self._rest_count + 1 if ok else 0
+        if not ok:
+            self._last_break = why
+        elif self._rest_count < REST_STEPS:
+            why = self._last_break  # it holds, not yet long enough: what broke it last is the reason
         self._end_why = why
         if self._rest_count >= REST_STEPS:
             self.end_condition_met = True
@@ -272,9 +307,9 @@ class CyclicTask(ABC):
             rested, why = monitor.at_rest()
             if not rested:
                 return False, why
-        for side in wc.arms:
-            if wc.arm_speed(side) > REST_SPEED_ARM:
-                return False, f"the {side} arm is still moving"
+        still, why = self.arms_still()
+        if not still:
+            return False, why
         if self.bimanual:
             top = max([self.object_top_z()] + [self.geoms_top_z(m.geoms) for m in self.extra_monitors])
             for side in ARMS:
@@ -282,6 +317,14 @@ class CyclicTask(ABC):
                     return False, f"the {side} gripper has not withdrawn from the objects"
         elif wc.tcp(self.side)[2] < self.object_top_z() + TCP_CLEARANCE:
             return False, "the gripper has not withdrawn from the object"
+        return True, ""
+
+    def arms_still(self) -> tuple[bool, str]:
+        """The arms' part of the end condition: each arm's tcp and joints at rest over the last
+        REST_WINDOW control steps (`RestWindow`), so that jitter in place is still and motion is not."""
+        for side, windows in self.arm_rest.items():
+            if not all(w.at_rest() for w in windows):
+                return False, f"the {side} arm is still moving"
         return True, ""
 
     def report(self, target_cycles: int) -> CycleReport:
@@ -339,3 +382,41 @@ class HeldBodyMonitor:
         if float(np.linalg.norm(self.wc.data.cvel[self.body_id][3:])) > REST_SPEED_OBJECT:
             return False, f"the {self.name} is still moving"
         return True, ""
+
+
+class RestWindow:
+    """Has a tracked quantity (a tcp position, an arm's joints) stayed put over the last `steps`
+    samples, one per control step? Stayed put: every sample within `radius` of the window's mean (it
+    jitters in place, it does not oscillate or move away) and the window's mean velocity, the
+    least-squares slope of the samples over time, at most `speed` (it does not drift). The slope uses
+    every sample, so white jitter of sigma per sample moves it by only ~2.2 sigma per second over 0.5 s,
+    where the instantaneous speed is ~sigma / dt = 20 sigma per second. Not at rest until full."""
+
+    def __init__(self, radius: float, speed: float, steps: int = REST_WINDOW, dt: float = 1.0 / CONTROL_HZ):
+        if steps < 2:
+            raise ValueError(f"a rest window needs at least 2 samples, got {steps}")
+        self.radius, self.speed, self.steps = radius, speed, steps
+        self.dt = dt
+        self._samples: deque[np.ndarray] = deque(maxlen=steps)
+
+    def update(self, x) -> None:
+        self._samples.append(np.array(x, dtype=float).reshape(-1))
+
+    @property
+    def full(self) -> bool:
+        return len(self._samples) == self.steps
+
+    def spread(self) -> float:
+        """Largest distance of a sample from the window's mean."""
+        x = np.asarray(self._samples)
+        return float(np.linalg.norm(x - x.mean(axis=0), axis=1).max())
+
+    def velocity(self) -> np.ndarray:
+        """Least-squares slope of the samples over time (units per second)."""
+        x = np.asarray(self._samples)
+        t = (np.arange(len(x)) - (len(x) - 1) / 2) * self.dt  # sample times, centred
+        return t @ (x - x.mean(axis=0)) / float(t @ t)
+
+    def at_rest(self) -> bool:
+        return (self.full and self.spread() <= self.radius
+                and float(np.linalg.norm(self.velocity())) <= self.speed)

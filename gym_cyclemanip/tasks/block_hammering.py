@@ -38,6 +38,7 @@ class BlockHammering(CyclicTask):
     gym_id = "BlockHammering-v0"
     max_episode_steps = 380  # 1.5 x the expert's 254 steps at N = 8 (docs/benchmarks.md)
     object_body = "hammer"
+    state_bodies = ("hammer", "block")  # the block is the target; it is free and may be shoved
     templates = (
         "hit the block with the hammer {count}",
         "pick up the hammer and strike the block {count}",

@@ -115,10 +115,13 @@ class CarrotCutting(CyclicTask):
                                 conaffinity=WORLD_CONAFFINITY)
         carrot = spec.worldbody.add_body(name="carrot", pos=[0, 0, 1])
         carrot.add_freejoint(name="carrot_free")
-        # Capsule along the body's z axis; placed lying along the carrot axis.
+        # Capsule along the body's z axis; placed lying along the carrot axis. condim 6 for rolling
+        # resistance (1 mm: a nudge of 10 cm/s rolls ~1 cm): a real carrot is tapered and uneven, and a
+        # perfect capsule without any kept rolling at the few cm/s a jittering hand's release gave it,
+        # off the board and the table (26 of 48 episodes with 5 mrad of joint noise).
         carrot.add_geom(name="carrot_geom", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
                         size=[self.carrot_radius, self.carrot_half, 0], mass=self.carrot_mass,
-                        rgba=[0.93, 0.5, 0.12, 1], friction=[1.5, 0.02, 0.001], condim=4,
+                        rgba=[0.93, 0.5, 0.12, 1], friction=[1.5, 0.02, 0.001], condim=6,
                         contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
         add_knife(spec, "knife", self.knife_shape)
         add_stand(spec, "knife_stand", self.knife_xy, self.knife_yaw, self.knife_shape)

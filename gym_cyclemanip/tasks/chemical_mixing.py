@@ -27,7 +27,7 @@ from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import GRIPPER_MAX, WORLD_CONAFFINITY, WORLD_CONTYPE
 from gym_cyclemanip.scene import TABLE_Z
-from gym_cyclemanip.tasks.base import CyclicTask
+from gym_cyclemanip.tasks.base import WITHDRAW_STEPS, CyclicTask
 from gym_cyclemanip.tasks.bottle_shaking import HeldTiltShakes
 from gym_cyclemanip.workcell import home_joint_vector
 
@@ -46,7 +46,9 @@ BULB_LEN = 0.035
 BULB_GRASP_BELOW = 0.012  # the dropper is held this far below the bulb's top
 STAND_CLEAR = 0.004  # gap between the dropper's tube and its stand's ring
 STAND_HEIGHT = 0.03
-DROP_HOVER = 0.025  # the expert's dropper tip waits this far above the mouth...
+DROP_HOVER = 0.03  # the expert's dropper tip waits this far above the mouth (at 2.5 cm, 5 mrad of
+#                    joint jitter on both arms dipped a waiting tip below DROP_LOW, an extra drop, in 5
+#                    of 48 episodes; 1 at 3 cm)...
 DROP_DIP = 0.004  # ...and dips to this far above it for each drop
 DROP_LOW = 0.012  # a drop: the tip comes within this height above the mouth, over it
 DROP_REARM = 0.02  # the next drop needs the tip back above this height first
@@ -177,9 +179,12 @@ class ChemicalMixing(CyclicTask):
     def detector_control_step(self, step: int) -> None:
         dropper = self.extra_monitors[0]
         height, off = self.tip_above_mouth()
-        if height > DROP_REARM or off > NECK_RADIUS:
+        # Re-armed by height only: a tip trembling across the rim while low is still the same dip
+        # (re-armed also on leaving the mouth sideways, it counted 4 to 6 drops in 21 of 48 episodes
+        # with 5 mrad of joint jitter).
+        if height > DROP_REARM:
             self._drop_armed = True
-        elif self._drop_armed and dropper.held and height < DROP_LOW:
+        elif self._drop_armed and dropper.held and height < DROP_LOW and off <= NECK_RADIUS:
             self.drop_steps.append(step)
             self._drop_armed = False
         # Shakes: only while the flask is held (as for the bottle: what follows a release is not shaking).
@@ -255,14 +260,14 @@ class ChemicalMixing(CyclicTask):
         segs += [Segment(q("grasp", "lift"), 16, "return dropper"),
                  Segment(q("grasp", "grasp"), 14, "stand dropper"),
                  Segment(q("grasp", "grasp", closed, open_), 8, "release dropper"),
-                 Segment(q("grasp", "pre", closed, open_), 10, "withdraw"),
+                 Segment(q("grasp", "pre", closed, open_), WITHDRAW_STEPS, "withdraw"),
                  Segment(q("lift", None), 16, "lift flask")]  # the dropper arm goes home meanwhile
         for k in range(target_cycles):
             segs.append(Segment(q("swing", None), HALF_SHAKE_STEPS, f"shake {k + 1}"))
             segs.append(Segment(q("lift", None), HALF_SHAKE_STEPS, f"shake {k + 1}", ends_cycle=True))
         segs += [Segment(q("grasp", None), 16, "place"),
                  Segment(q("grasp", None, open_), 8, "release"),
-                 Segment(q("pre", None, open_), 10, "withdraw"),
+                 Segment(q("pre", None, open_), WITHDRAW_STEPS, "withdraw"),
                  Segment(home_joint_vector(), 20, "return"),
                  Segment(home_joint_vector(), 12, "rest")]
         return segs

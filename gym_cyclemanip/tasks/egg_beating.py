@@ -21,7 +21,7 @@ from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import GRIPPER_MAX, WORLD_CONAFFINITY, WORLD_CONTYPE
 from gym_cyclemanip.scene import TABLE_Z
-from gym_cyclemanip.tasks.base import CyclicTask
+from gym_cyclemanip.tasks.base import WITHDRAW_STEPS, CyclicTask
 from gym_cyclemanip.workcell import home_joint_vector
 
 WALL_SEGMENTS = 16  # the bowl's wall is a ring of boxes
@@ -247,7 +247,7 @@ class EggBeating(CyclicTask):
                  Segment(q("lift"), 16, "carry back"),
                  Segment(q("grasp"), 14, "place"),
                  Segment(q("grasp", "grasp", open_, open_), 8, "release"),
-                 Segment(q("pre", "pre", open_, open_), 10, "withdraw"),
+                 Segment(q("pre", "pre", open_, open_), WITHDRAW_STEPS, "withdraw"),
                  Segment(home_joint_vector(), 20, "return"),
                  Segment(home_joint_vector(), 12, "rest")]
         return segs

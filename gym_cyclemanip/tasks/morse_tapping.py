@@ -31,7 +31,7 @@ from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import WORLD_CONAFFINITY, WORLD_CONTYPE
 from gym_cyclemanip.scene import PHYSICS_DT, SUBSTEPS, TABLE_Z
-from gym_cyclemanip.tasks.base import REST_SPEED_ARM, REST_STEPS, CyclicTask
+from gym_cyclemanip.tasks.base import REST_STEPS, CyclicTask
 from gym_cyclemanip.workcell import home_joint_vector, home_tcp
 
 SOS = "...---..."
@@ -214,10 +214,7 @@ class MorseTapping(CyclicTask):
             return False, "the button was never tapped"
         if np.linalg.norm(self.wc.tcp(self.side) - self._home[self.side]) > HOME_TOLERANCE:
             return False, f"the {self.side} arm is not back at its home pose"
-        for side in self.wc.arms:
-            if self.wc.arm_speed(side) > REST_SPEED_ARM:
-                return False, f"the {side} arm is still moving"
-        return True, ""
+        return self.arms_still()
 
     def report(self, target_cycles: int) -> CycleReport:
         counted = self.cycles_done

@@ -88,10 +88,13 @@ class RollerRolling(CyclicTask):
         barrel = roller.add_body(name="roller_barrel")
         barrel.add_joint(name="roller_spin", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1, 0, 0],
                          damping=0.001)
+        # condim 6 for rolling resistance (1 mm, wood on a floured table): without any, a pin let go
+        # with the few cm/s a jittering release gives it rolled on until it left the table (6 of 48
+        # episodes with 5 mrad of joint noise); held and pushed, 1 mm is ~3 mN m against the hands.
         barrel.add_geom(name="roller_barrel_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                         quat=[np.cos(np.pi / 4), 0, np.sin(np.pi / 4), 0],
                         size=[self.barrel_radius, self.barrel_half, 0], mass=self.barrel_mass,
-                        rgba=[0.85, 0.7, 0.5, 1], friction=[1.2, 0.005, 0.0001], condim=4,
+                        rgba=[0.85, 0.7, 0.5, 1], friction=[1.2, 0.005, 0.001], condim=6,
                         contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
         # A visual stripe on the barrel, so that its rolling shows in the camera images.
         barrel.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, 0, self.barrel_radius - 0.002],
