@@ -110,7 +110,7 @@ PRESETS = {
                        "--policy.n_vae_encoder_layers=2", "--policy.optimizer_lr=3e-4",
                        "--policy.optimizer_lr_backbone=3e-4"]),
     # The issue-5 preset (64 px images and 512-point clouds, 800 steps at batch 16): kept so that its run can be
-    # reproduced; nothing learned the task at that budget (docs/results.md, "the vision run").
+    # reproduced; nothing learned the task at that budget (docs/results_vision_cpu.md).
     "cpu_vision": Preset(demos=64, steps=800, batch_size=16, eval_episodes=24, image_size=64, n_points=512,
                          eval_batch=8, save_freq=400,
                          cyclemanip=["--policy.preset=cpu", "--policy.scheduler_warmup_steps=100"],

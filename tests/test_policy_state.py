@@ -4,28 +4,19 @@ by the real `lerobot-train` (and resumed) on a real state-only, noise-injected d
 `lerobot-eval` / `cyclemanip eval` on state observations."""
 
 import json
-import os
-import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from test_policy import run  # the CLIs with the test environment (MUJOCO_GL, offline), failing loudly
 
 BIN = Path(sys.executable).parent
 REPO = "local/policy_state_test"
 TINY = ["--policy.type=cyclemanip", "--policy.preset=cpu_state", "--policy.fusion_dim=64",
         "--policy.regression_hidden=64", "--policy.history_d_model=32", "--policy.history_ff=64",
         "--policy.language_dim=16", "--policy.push_to_hub=false", "--policy.device=cpu"]
-
-
-def run(*cmd, timeout=900):
-    env = dict(os.environ, MUJOCO_GL="egl", HF_HUB_OFFLINE="1")
-    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, env=env, timeout=timeout)
-    if proc.returncode != 0:
-        raise AssertionError(f"{' '.join(map(str, cmd))} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
-    return proc
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,46 @@
+"""The README's main command, `cyclemanip demo` (what scripts/demo.sh runs): a dataset of every task, then the
+shipped trained cyclemanip checkpoint in closed loop on a fresh seed, leaving a video, its cycle report and a
+rerun recording."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BIN = Path(sys.executable).parent
+REPO = Path(__file__).resolve().parent.parent
+
+
+def test_demo_generates_every_task_then_runs_the_shipped_policy(tmp_path):
+    from test_viz import entities
+
+    from gym_cyclemanip.tasks import TASKS
+
+    out = tmp_path / "demo"
+    proc = subprocess.run([str(BIN / "cyclemanip"), "demo", "--episodes", "1", "--out", str(out),
+                           "--policy-seed", "424242"], capture_output=True, text=True, timeout=1500,
+                          env=dict(os.environ, MUJOCO_GL="egl", HF_HUB_OFFLINE="1"))
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    for task in TASKS:
+        assert (out / "datasets" / task / "meta" / "info.json").exists(), task
+    report = json.loads((out / "policy_eval" / "cycle_reports.jsonl").read_text().splitlines()[0])
+    assert report["task"] == "bottle_shaking" and report["seed"] == 424242
+    assert report["target_cycles"] == 1 + 424242 % 8  # the eval wrapper spreads N over seeds
+    videos = list((out / "policy_eval").rglob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 10_000
+    assert {"/camera/head", "/cycles/count"} <= entities(out / "policy_episode.rrd")
+    assert f"commanded {report['target_cycles']}, counted {report['counted_cycles']}" in proc.stdout
+    # the progress output is not interleaved with encoder chatter
+    assert "Starting second pass" not in proc.stderr
+
+
+def test_a_task_without_a_shipped_checkpoint_is_a_clear_error():
+    from lerobot_cyclemanip.showcase import checkpoint
+
+    with pytest.raises(FileNotFoundError, match="no trained checkpoint for 'morse_tapping'"):
+        checkpoint("morse_tapping")
+    assert (checkpoint("bottle_shaking") / "config.json").exists()
+    assert (REPO / "checkpoints" / "README.md").exists()
