@@ -120,7 +120,8 @@ class CycleManipConfig(DiffusionConfig):
     regression_hidden: int = 512  # width of the regression head's two hidden layers
     relative_actions: bool = False  # predict a[t+k] - q[t] (q = recent_key now), z-scored per (k, joint)
     temporal_ensemble_coeff: float | None = None  # ACT's m: predict every step, average overlapping chunks
-    # with weights exp(-m i) (i = 0 the oldest); needs n_action_steps = 1. None: execute n_action_steps
+    # with weights exp(-m i) (i = 0 the oldest; m < 0 weights the newest most); needs n_action_steps = 1.
+    # None: execute n_action_steps actions of each chunk
     ema_decay: float | None = None  # keep an exponential moving average of the weights and act with it
 
     # The training dataset, recorded by the policy when LeRobot builds it with the dataset's metadata:
