@@ -115,13 +115,15 @@ class CycleManipModel(nn.Module):
 
     # ---- encoders ----------------------------------------------------------------------------------------
     def encode_high(self, x: Tensor) -> Tensor:
-        """(B, N, C) clouds or (B, C, H, W) normalised images -> (B, F_high). Leading dims may be extra."""
-        lead = x.shape[:-3] if self.config.uses_image_history else x.shape[:-2]  # (unused for low-dim)
-        if self.config.uses_image_history:
-            feats = self.high_encoder(x.reshape(-1, *x.shape[-3:]))
-        elif self.config.uses_lowdim_history:
+        """(B, N, C) clouds, (B, C, H, W) normalised images or (B, D) low-dim vectors -> (B, F_high). Leading
+        dims may be extra."""
+        if self.config.uses_lowdim_history:  # a per-frame MLP takes any leading dims as they are
             return self.high_encoder((x - self.high_mean) / self.high_std)
+        if self.config.uses_image_history:
+            lead = x.shape[:-3]
+            feats = self.high_encoder(x.reshape(-1, *x.shape[-3:]))
         else:
+            lead = x.shape[:-2]
             pts = x[..., : self.config.num_points, : self.points_low.shape[0]]
             mid, half = (self.points_high + self.points_low) / 2, (self.points_high - self.points_low) / 2
             pts = (pts - mid) / half.clamp_min(1e-6)
