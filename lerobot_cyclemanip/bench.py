@@ -35,6 +35,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
+# Preset fields that change only how trained policies are evaluated: a bench folder can be rerun with new
+# values (each evaluation records its execution setting and is redone if it differs).
+EVAL_ONLY = ("eval_batch", "ensemble_candidates", "validation_episodes", "validation_seed")
 METHODS = ("cyclemanip", "cyclemanip_no_progress", "cyclemanip_no_history", "cyclemanip_diffusion", "diffusion",
            "act")
 # Relative training cost at the cpu preset (measured: stock diffusion's loader answers 4 delta queries per
@@ -66,6 +69,14 @@ class Preset:
     threads: int | None = None  # torch threads per training / evaluation (None: torch's default)
     # methods run only on some tasks (the diffusion-head row costs a lot at this budget: one task shows it)
     method_tasks: dict[str, list[str]] = field(default_factory=dict)
+    # How a policy that smooths overlapping chunks (temporal ensembling: cyclemanip's cpu_state, ACT) executes
+    # them is an inference setting, and its best value is task-dependent (docs/results.md: newest-weighted
+    # strikes hammer deep, averaging shakes smoothly). Each such training tries these coefficients on
+    # `validation_episodes` seeds from `validation_seed` (none of them an evaluation or dataset seed) and is
+    # evaluated with the best. Empty: evaluate with the trained setting only.
+    ensemble_candidates: list[float] = field(default_factory=list)
+    validation_episodes: int = 16
+    validation_seed: int = 3000
 
     @property
     def obs_type(self) -> str:
@@ -89,6 +100,7 @@ PRESETS = {
     "smoke": Preset(demos=8, steps=4, batch_size=4, eval_episodes=2, save_freq=4, episode_length=30,
                     state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                     method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
+                    ensemble_candidates=[0.01, -1.0], validation_episodes=2,
                     cyclemanip=["--policy.preset=cpu_state", "--policy.fusion_dim=32", "--policy.regression_hidden=32",
                                 "--policy.history_d_model=16", "--policy.history_ff=32", "--policy.down_dims=[32,64]"],
                     diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64]"],
@@ -102,6 +114,7 @@ PRESETS = {
     "cpu": Preset(demos=480, steps=10_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=2500,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
+                  ensemble_candidates=[0.01, -0.3, -1.0], validation_episodes=16,
                   cyclemanip=["--policy.preset=cpu_state"],
                   diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[64,128,256]",
                              "--policy.diffusion_step_embed_dim=32"],
@@ -206,24 +219,78 @@ def train(task: str, method: str, root: Path, out: Path, preset: Preset, device:
     return final
 
 
-def evaluate(task: str, method: str, ckpt: Path, out: Path, preset: Preset, device: str = "cpu") -> Path:
+def trained_ensemble_coeff(ckpt: Path) -> float | None:
+    """The temporal-ensembling coefficient a checkpoint executes with (None: it runs chunks open loop)."""
+    return json.loads((ckpt / "config.json").read_text()).get("temporal_ensemble_coeff")
+
+
+def _eval_run(task: str, ckpt: Path, ev: Path, log: Path, preset: Preset, episodes: int, seed: int,
+              coeff: float | None, device: str, label: str) -> dict:
+    """One `cyclemanip eval` into `ev` (reused if finished with the same execution setting); its metrics."""
     from gym_cyclemanip import gym_id
 
-    ev = out / "eval" / task / method
+    execution = {"temporal_ensemble_coeff": coeff, "episodes": episodes, "seed": seed}
+    record = ev / "execution.json"
     if (ev / "cycle_metrics.json").exists():
-        return ev
+        # An evaluation without a record was run with the checkpoint's own setting (older benches).
+        done = json.loads(record.read_text()) if record.exists() else {
+            "temporal_ensemble_coeff": trained_ensemble_coeff(ckpt), "episodes": episodes, "seed": seed}
+        if done == execution:
+            return json.loads((ev / "cycle_metrics.json").read_text())
     shutil.rmtree(ev, ignore_errors=True)
     ev.parent.mkdir(parents=True, exist_ok=True)
-    print(f"[bench] evaluating {method} on {task} ({preset.eval_episodes} episodes)", flush=True)
+    print(f"[bench] {label} ({episodes} episodes from seed {seed}"
+          + (f", ensemble coefficient {coeff:g}" if coeff is not None else "") + ")", flush=True)
     # State-only envs step in ~1 ms: worker processes would cost more than they save.
     flags = [f"--policy.path={ckpt}", f"--env.task={gym_id(task).split('/', 1)[1]}",
              f"--env.obs_type={preset.obs_type}", f"--env.image_size={preset.image_size}",
-             f"--env.n_points={preset.n_points}", "--env.cycles=1-8", f"--eval.n_episodes={preset.eval_episodes}",
-             f"--eval.batch_size={preset.eval_batch}", f"--eval.use_async_envs={str(not preset.state_only).lower()}",
-             f"--policy.device={device}", "--seed=1000", f"--output_dir={ev}"]
+             f"--env.n_points={preset.n_points}", "--env.cycles=1-8", f"--eval.n_episodes={episodes}",
+             f"--eval.batch_size={min(preset.eval_batch, episodes)}",
+             f"--eval.use_async_envs={str(not preset.state_only).lower()}",
+             f"--policy.device={device}", f"--seed={seed}", f"--output_dir={ev}"]
+    if coeff is not None:
+        flags.append(f"--policy.temporal_ensemble_coeff={coeff}")
     if preset.episode_length:
         flags.append(f"--env.episode_length={preset.episode_length}")
-    _run([str(BIN / "cyclemanip"), "eval", *flags], out / "eval" / task / f"{method}.log", preset.threads)
+    _run([str(BIN / "cyclemanip"), "eval", *flags], log, preset.threads)
+    record.write_text(json.dumps(execution))
+    return json.loads((ev / "cycle_metrics.json").read_text())
+
+
+def choose_ensemble_coeff(task: str, method: str, ckpt: Path, out: Path, preset: Preset,
+                          device: str = "cpu") -> float | None:
+    """The preset's candidate coefficient with the best success on the validation seeds (ties: lower Cyc, then
+    the trained setting); None for a policy without temporal ensembling or a preset without candidates.
+    Writes validation/<task>/<method>/choice.json."""
+    trained = trained_ensemble_coeff(ckpt)
+    if trained is None or not preset.ensemble_candidates:
+        return trained
+    folder = out / "validation" / task / method
+    seeds = list(range(preset.validation_seed, preset.validation_seed + preset.validation_episodes))
+    if set(seeds) & set(range(1000, 1000 + preset.eval_episodes)):
+        raise ValueError("validation seeds overlap the evaluation seeds 1000..; move validation_seed")
+    candidates = [trained, *(c for c in preset.ensemble_candidates if c != trained)]
+    scores = {}
+    for c in candidates:
+        m = _eval_run(task, ckpt, folder / f"coeff_{c:g}", out / "validation" / task / f"{method}.log", preset,
+                      preset.validation_episodes, preset.validation_seed, c, device,
+                      f"validating {method} on {task}")["overall"]
+        scores[c] = {"success_rate": m["success_rate"], "cycle_deviation": m["cycle_deviation"]}
+    # max() keeps the first of equal keys, and the trained setting comes first
+    chosen = max(candidates, key=lambda c: (scores[c]["success_rate"], -scores[c]["cycle_deviation"]))
+    (folder / "choice.json").write_text(json.dumps({
+        "trained": trained, "chosen": chosen, "seeds": [seeds[0], seeds[-1]],
+        "candidates": [{"temporal_ensemble_coeff": c, **scores[c]} for c in candidates]}, indent=2))
+    return chosen
+
+
+def evaluate(task: str, method: str, ckpt: Path, out: Path, preset: Preset, device: str = "cpu",
+             coeff: float | None = None) -> Path:
+    """The final evaluation on seeds 1000.. (with ensemble coefficient `coeff`, None: as trained)."""
+    ev = out / "eval" / task / method
+    coeff = trained_ensemble_coeff(ckpt) if coeff is None else coeff
+    _eval_run(task, ckpt, ev, out / "eval" / task / f"{method}.log", preset, preset.eval_episodes, 1000, coeff,
+              device, f"evaluating {method} on {task}")
     return ev
 
 
@@ -325,9 +392,12 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
         for method in methods:
             if not preset.runs(task, method):
                 continue
-            m = json.loads((out / "eval" / task / method / "cycle_metrics.json").read_text())
-            reports = load_reports(out / "eval" / task / method / "cycle_reports.jsonl")
+            ev = out / "eval" / task / method
+            m = json.loads((ev / "cycle_metrics.json").read_text())
+            reports = load_reports(ev / "cycle_reports.jsonl")
             outcomes = {k: sum(outcome(r) == k for r in reports) for k in OUTCOMES}
+            execution = ev / "execution.json"
+            choice = out / "validation" / task / method / "choice.json"
             rows.append({"task": task, "method": method, "success_rate": m["overall"]["success_rate"],
                          "cycle_deviation": m["overall"]["cycle_deviation"],
                          "exact_count_rate": m["overall"]["exact_count_rate"], "episodes": m["overall"]["episodes"],
@@ -335,7 +405,10 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
                          "demonstrations": preset.demos, "uses_instruction": USES_LANGUAGE[method],
                          "per_n": m["per_n"], "failures": m["failures"], "outcomes": outcomes,
                          "preset": preset_name, "obs": _obs_description(method, preset),
-                         "head": _head(method, preset)})
+                         "head": _head(method, preset),
+                         "temporal_ensemble_coeff": json.loads(execution.read_text())["temporal_ensemble_coeff"]
+                         if execution.exists() else None,
+                         "validation": json.loads(choice.read_text()) if choice.exists() else None})
     (out / "results.json").write_text(json.dumps(rows, indent=2))
     data = (f"{preset.demos} demonstrations per task (N = 1..8 evenly"
             + (f"; {preset.noise_fraction:.0%} of them noise-injected, sigma {preset.noise} rad" if preset.noise else "")
@@ -346,12 +419,28 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
              f"{preset.batch_size} for every method, {preset.eval_episodes} evaluation episodes per task and method "
              "(seeds 1000.., N = 1 + seed mod 8). Suc = episodes with exactly N cycles and the end condition met; "
              "Cyc = mean |counted - N|. Settings: settings.json.", "",
-             "| task | method | head | Suc (%) | Cyc | exact count (%) | episodes | uses the instruction |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| task | method | head | ensemble coeff | Suc (%) | Cyc | exact count (%) | episodes | "
+             "uses the instruction |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['task']} | {r['method']} | {r['head']} | {r['success_rate']:.1f} | "
+        coeff = "-" if r["temporal_ensemble_coeff"] is None else f"{r['temporal_ensemble_coeff']:g}"
+        lines.append(f"| {r['task']} | {r['method']} | {r['head']} | {coeff} | {r['success_rate']:.1f} | "
                      f"{r['cycle_deviation']:.2f} | {r['exact_count_rate']:.1f} | {r['episodes']} | "
                      f"{'yes' if r['uses_instruction'] else 'no: a stock LeRobot policy without a text input'} |")
+    validated = [r for r in rows if r["validation"]]
+    if validated:
+        v = validated[0]["validation"]
+        lines += ["", f"Ensemble coefficient (m in w_i = exp(-m i), i = 0 the oldest chunk; m < 0 weights the newest) "
+                  f"chosen per training on validation seeds {v['seeds'][0]}-{v['seeds'][1]} (Suc % / Cyc per "
+                  "candidate; '-' = the policy executes chunks open loop, nothing to choose):", "",
+                  "| task | method | " + " | ".join(f"{c['temporal_ensemble_coeff']:g}" for c in v["candidates"])
+                  + " | chosen |", "|---|---|" + "---|" * (len(v["candidates"]) + 1)]
+        for r in validated:
+            by = {c["temporal_ensemble_coeff"]: c for c in r["validation"]["candidates"]}
+            cells = [f"{by[c['temporal_ensemble_coeff']]['success_rate']:.0f} / "
+                     f"{by[c['temporal_ensemble_coeff']]['cycle_deviation']:.2f}"
+                     if c["temporal_ensemble_coeff"] in by else "-" for c in v["candidates"]]
+            lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(cells)
+                         + f" | {r['validation']['chosen']:g} |")
     lines += ["", "Outcome of every evaluation episode (the object counts as handled once held and lifted 3 cm):", "",
               "| task | method | " + " | ".join(OUTCOMES) + " |", "|---|---|" + "---|" * len(OUTCOMES)]
     for r in rows:
@@ -459,7 +548,11 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
     previous = out / "settings.json"
     if previous.exists():
         old = json.loads(previous.read_text())
-        if (old["preset"], old["settings"]) != (preset_name, settings["settings"]):
+
+        def trained(s: dict) -> dict:  # what datasets and trainings depend on; evaluations record their own
+            return {k: v for k, v in s.items() if k not in EVAL_ONLY}
+
+        if (old["preset"], trained(old["settings"])) != (preset_name, trained(settings["settings"])):
             raise SystemExit(f"error: {out} holds a bench with other settings (preset {old['preset']!r}); "
                              "use a new --out folder (nothing was changed)")
     previous.write_text(json.dumps(settings, indent=2))
@@ -472,7 +565,8 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
     def train_and_evaluate(job):
         task, method = job
         ckpt = train(task, method, roots[task], out, preset, device)
-        evaluate(task, method, ckpt, out, preset, device)
+        evaluate(task, method, ckpt, out, preset, device, choose_ensemble_coeff(task, method, ckpt, out, preset,
+                                                                                device))
         return ckpt
 
     # Threads only wait on lerobot-train / cyclemanip eval subprocesses; `parallel` of them run at once, the

@@ -52,14 +52,34 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     assert list((out / "eval" / "bottle_shaking" / "cyclemanip" / "videos").rglob("*.mp4"))
     settings = json.loads((out / "settings.json").read_text())
     assert settings["preset"] == "smoke" and "--policy.type=act" in settings["flags"]["act"]
+    # Every method here smooths chunks, so each training chose its ensemble coefficient on the validation
+    # seeds (disjoint from the evaluation seeds) and was evaluated with the chosen one.
+    for r in rows:
+        v = r["validation"]
+        assert [c["temporal_ensemble_coeff"] for c in v["candidates"]] == [0.01, -1.0] and v["trained"] == 0.01
+        assert v["seeds"] == [3000, 3001] and r["temporal_ensemble_coeff"] == v["chosen"]
+        best = max(c["success_rate"] for c in v["candidates"])
+        assert next(c for c in v["candidates"] if c["temporal_ensemble_coeff"] == v["chosen"])["success_rate"] == best
+        folder = out / "validation" / r["task"] / r["method"]
+        for c in v["candidates"]:
+            reps = [json.loads(line) for line in
+                    (folder / f"coeff_{c['temporal_ensemble_coeff']:g}" / "cycle_reports.jsonl").read_text().splitlines()]
+            assert sorted(x["seed"] for x in reps)[:2] == [3000, 3001]
+        execution = json.loads((out / "eval" / r["task"] / r["method"] / "execution.json").read_text())
+        assert execution == {"temporal_ensemble_coeff": v["chosen"], "episodes": 2, "seed": 1000}
+    assert "ensemble coeff" in (out / "results.md").read_text()
 
-    # Rerun: everything finished is reused; a deleted evaluation is redone, and only it.
+    # Rerun: everything finished is reused; a deleted evaluation is redone, and only it. A folder whose
+    # evaluation-only settings differ is accepted (its evaluations record what they ran with).
+    settings["settings"]["ensemble_candidates"] = []
+    (out / "settings.json").write_text(json.dumps(settings))
     ckpt = out / "train" / "bottle_shaking" / "cyclemanip" / "checkpoints" / "000004" / "pretrained_model"
     stamp = (ckpt / "model.safetensors").stat().st_mtime
     (out / "eval" / "bottle_shaking" / "act" / "cycle_metrics.json").unlink()
     second = bench(out)
     assert second.returncode == 0, second.stderr[-3000:]
     assert "[bench] training" not in second.stdout and "[bench] generating" not in second.stdout
+    assert "validating" not in second.stdout
     assert "[bench] evaluating act on bottle_shaking" in second.stdout and "evaluating cyclemanip " not in second.stdout
     assert (ckpt / "model.safetensors").stat().st_mtime == stamp
 
@@ -80,3 +100,15 @@ def test_outcomes_separate_grasping_from_counting():
     assert outcome(report(2)) == "too few cycles"
     assert outcome(report(5)) == "too many cycles"
     assert outcome(report(3)) == "right count, end condition not met"
+
+
+def test_only_policies_that_smooth_chunks_get_an_ensemble_coefficient(tmp_path):
+    from lerobot_cyclemanip.bench import PRESETS, choose_ensemble_coeff, trained_ensemble_coeff
+
+    (tmp_path / "config.json").write_text(json.dumps({"type": "diffusion", "n_action_steps": 6}))
+    assert trained_ensemble_coeff(tmp_path) is None
+    # nothing to choose for stock diffusion: no evaluation is run, nothing is written
+    assert choose_ensemble_coeff("bottle_shaking", "diffusion", tmp_path, tmp_path / "bench", PRESETS["cpu"]) is None
+    assert not (tmp_path / "bench").exists()
+    (tmp_path / "config.json").write_text(json.dumps({"type": "act", "temporal_ensemble_coeff": 0.01}))
+    assert trained_ensemble_coeff(tmp_path) == 0.01
