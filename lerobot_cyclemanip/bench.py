@@ -17,7 +17,7 @@ cycle reports) on the same seeds, whose commanded counts cover N = 1..8 evenly. 
 
 Resumable: a finished dataset, training or evaluation is reused; a training cut off mid-way resumes from its
 last checkpoint with `--resume=true`. Presets: `smoke` (minutes; checks the pipeline, asserts nothing about
-success), `cpu` (about 2 hours on 2 cores for two tasks and five methods), `paper` (GPU scale).
+success), `cpu` (about 2 hours on 2 cores for two tasks and six methods), `paper` (GPU scale).
 """
 
 from __future__ import annotations
@@ -108,15 +108,18 @@ PRESETS = {
                          "--policy.n_encoder_layers=1", "--policy.n_vae_encoder_layers=1", "--policy.latent_dim=8"]),
     # Issue 11 (notes/learning-in-sim.md): state-only data (object state, no rendering), half of it
     # noise-injected, the `cpu_state` cyclemanip (regression head, relative actions, temporal ensembling, EMA);
-    # every method the same data, steps and batch; two trainings at a time on one thread each. Stock diffusion
-    # keeps its UNet (smallest LeRobot widths that train stably here) and ACT gets LeRobot's temporal
-    # ensembling, the same smoothing cyclemanip executes with.
-    "cpu": Preset(demos=480, steps=10_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=2500,
+    # every method the same data, steps and batch; two trainings at a time on one thread each. Sizes: the
+    # diffusion UNets (stock and cyclemanip's diffusion head) have widths 32/64/128, 1.1 M parameters against
+    # cyclemanip's 0.77 M (at 64/128/256, 4.2 M, a step cost 0.19 s of update alone); ACT has 128-wide layers
+    # and LeRobot's temporal ensembling, the same smoothing cyclemanip executes with. 7,000 steps: measured per
+    # step at batch 64 (update + LeRobot's loader for diffusion and ACT, ~0.2 s of it the loader), the
+    # preset then takes about 2 hours.
+    "cpu": Preset(demos=480, steps=7_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=1750,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
                   ensemble_candidates=[0.01, -0.3, -1.0], validation_episodes=16,
-                  cyclemanip=["--policy.preset=cpu_state"],
-                  diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[64,128,256]",
+                  cyclemanip=["--policy.preset=cpu_state", "--policy.down_dims=[32,64,128]"],  # UNet: diffusion head only
+                  diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64,128]",
                              "--policy.diffusion_step_embed_dim=32"],
                   act=[*_ACT_ENSEMBLED, "--policy.dim_model=128", "--policy.n_heads=4",
                        "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2", "--policy.n_decoder_layers=1",
