@@ -117,7 +117,7 @@ PRESETS = {
     "cpu": Preset(demos=480, steps=7_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=1750,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
-                  ensemble_candidates=[0.01, -0.3, -1.0], validation_episodes=16,
+                  ensemble_candidates=[0.01, -1.0], validation_episodes=16,
                   cyclemanip=["--policy.preset=cpu_state", "--policy.down_dims=[32,64,128]"],  # UNet: diffusion head only
                   diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64,128]",
                              "--policy.diffusion_step_embed_dim=32"],
