@@ -86,6 +86,10 @@ class CycleManipEnv(gym.Env):
             n = int(rng.integers(self.min_cycles, self.max_cycles + 1))
         elif isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"target_cycles must be an integer >= 1, got {n!r}")
+        limit = getattr(self.task_cls, "max_cycles", None)
+        if limit is not None and n > limit:
+            raise ValueError(f"{self.task_cls.name} allows at most {limit} cycles ({self.task_cls.max_cycles_reason}); "
+                             f"got target_cycles={n}")
         fixed = getattr(self.task_cls, "fixed_cycles", None)
         if fixed is not None:
             # The task defines its own count (MorseTapping: SOS is nine taps). A requested count is

@@ -37,15 +37,16 @@ from pathlib import Path
 BIN = Path(sys.executable).parent
 # Preset fields that change only how trained policies are evaluated: a bench folder can be rerun with new
 # values (each evaluation records its execution setting and is redone if it differs).
-EVAL_ONLY = ("eval_batch", "ensemble_candidates", "validation_episodes", "validation_seed")
+EVAL_ONLY = ("eval_batch", "ensemble_candidates", "validation_episodes", "validation_seed", "extrapolate_episodes")
+EXTRAPOLATE_DIR = "extrapolate"
 METHODS = ("cyclemanip", "cyclemanip_no_progress", "cyclemanip_no_history", "cyclemanip_diffusion", "diffusion",
-           "act")
+           "act", "act_cyclemanip")
 # Relative training cost at the cpu preset (measured: stock diffusion's loader answers 4 delta queries per
 # sample), to start the long trainings first when several run side by side.
-COST_RANK = {"diffusion": 6, "act": 5, "cyclemanip_diffusion": 4, "cyclemanip": 3, "cyclemanip_no_progress": 2,
-             "cyclemanip_no_history": 1}
+COST_RANK = {"diffusion": 7, "act": 6, "cyclemanip_diffusion": 5, "act_cyclemanip": 4, "cyclemanip": 3,
+             "cyclemanip_no_progress": 2, "cyclemanip_no_history": 1}
 USES_LANGUAGE = {"cyclemanip": True, "cyclemanip_no_progress": True, "cyclemanip_no_history": True,
-                 "cyclemanip_diffusion": True, "diffusion": False, "act": False}
+                 "cyclemanip_diffusion": True, "diffusion": False, "act": False, "act_cyclemanip": False}
 
 
 @dataclass
@@ -77,6 +78,7 @@ class Preset:
     ensemble_candidates: list[float] = field(default_factory=list)
     validation_episodes: int = 16
     validation_seed: int = 3000
+    extrapolate_episodes: int = 24  # per task and method with --extrapolate (seeds 1000.., N evenly)
 
     @property
     def obs_type(self) -> str:
@@ -100,7 +102,7 @@ PRESETS = {
     "smoke": Preset(demos=8, steps=4, batch_size=4, eval_episodes=2, save_freq=4, episode_length=30,
                     state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                     method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
-                    ensemble_candidates=[0.01, -1.0], validation_episodes=2,
+                    ensemble_candidates=[0.01, -1.0], validation_episodes=2, extrapolate_episodes=2,
                     cyclemanip=["--policy.preset=cpu_state", "--policy.fusion_dim=32", "--policy.regression_hidden=32",
                                 "--policy.history_d_model=16", "--policy.history_ff=32", "--policy.down_dims=[32,64]"],
                     diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64]"],
@@ -147,6 +149,8 @@ def method_flags(method: str, preset: Preset) -> list[str]:
         return ["--policy.type=diffusion", *preset.diffusion]
     if method == "act":
         return ["--policy.type=act", *preset.act]
+    if method == "act_cyclemanip":  # ACT's flags, plus the dense history and the progress head (their defaults)
+        return ["--policy.type=act_cyclemanip", *preset.act]
     flags = ["--policy.type=cyclemanip", *preset.cyclemanip]
     if method == "cyclemanip_no_progress":
         flags.append("--policy.use_progress_head=false")
@@ -228,11 +232,13 @@ def trained_ensemble_coeff(ckpt: Path) -> float | None:
 
 
 def _eval_run(task: str, ckpt: Path, ev: Path, log: Path, preset: Preset, episodes: int, seed: int,
-              coeff: float | None, device: str, label: str) -> dict:
+              coeff: float | None, device: str, label: str, cycles: str = "1-8") -> dict:
     """One `cyclemanip eval` into `ev` (reused if finished with the same execution setting); its metrics."""
     from gym_cyclemanip import gym_id
 
     execution = {"temporal_ensemble_coeff": coeff, "episodes": episodes, "seed": seed}
+    if cycles != "1-8":
+        execution["cycles"] = cycles
     record = ev / "execution.json"
     if (ev / "cycle_metrics.json").exists():
         # An evaluation without a record was run with the checkpoint's own setting (older benches).
@@ -242,12 +248,12 @@ def _eval_run(task: str, ckpt: Path, ev: Path, log: Path, preset: Preset, episod
             return json.loads((ev / "cycle_metrics.json").read_text())
     shutil.rmtree(ev, ignore_errors=True)
     ev.parent.mkdir(parents=True, exist_ok=True)
-    print(f"[bench] {label} ({episodes} episodes from seed {seed}"
+    print(f"[bench] {label} ({episodes} episodes from seed {seed}" + (f", N = {cycles}" if cycles != "1-8" else "")
           + (f", ensemble coefficient {coeff:g}" if coeff is not None else "") + ")", flush=True)
     # State-only envs step in ~1 ms: worker processes would cost more than they save.
     flags = [f"--policy.path={ckpt}", f"--env.task={gym_id(task).split('/', 1)[1]}",
              f"--env.obs_type={preset.obs_type}", f"--env.image_size={preset.image_size}",
-             f"--env.n_points={preset.n_points}", "--env.cycles=1-8", f"--eval.n_episodes={episodes}",
+             f"--env.n_points={preset.n_points}", f"--env.cycles={cycles}", f"--eval.n_episodes={episodes}",
              f"--eval.batch_size={min(preset.eval_batch, episodes)}",
              f"--eval.use_async_envs={str(not preset.state_only).lower()}",
              f"--policy.device={device}", f"--seed={seed}", f"--output_dir={ev}"]
@@ -372,7 +378,7 @@ def outcome(report: dict) -> str:
 
 def _head(method: str, preset: Preset) -> str:
     """The action head a method trains: diffusion (UNet + DDIM), regression (MLP chunk) or act (CVAE)."""
-    if method == "act":
+    if method in ("act", "act_cyclemanip"):
         return "act"
     if method == "diffusion" or method == "cyclemanip_diffusion":
         return "diffusion"
@@ -383,7 +389,7 @@ def _obs_description(method: str, preset: Preset) -> str:
     if not preset.state_only:
         return "point cloud + state" if method.startswith("cyclemanip") else "image + state"
     return "object state + joints" + (" + ee-pose history" if method in (
-        "cyclemanip", "cyclemanip_no_progress", "cyclemanip_diffusion") else "")
+        "cyclemanip", "cyclemanip_no_progress", "cyclemanip_diffusion", "act_cyclemanip") else "")
 
 
 def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: str, preset: Preset,
@@ -531,7 +537,87 @@ def plot(out: Path, tasks: list[str], methods: list[str], rows: list[dict]) -> l
     return written
 
 
-def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path, device: str = "cpu") -> list[dict]:
+def count_similarity(counts: range, trained: range, encoder: str = "minilm", text: str = "count") -> list[dict]:
+    """For each count, the trained count whose instruction embedding (the policies' frozen text encoder, on
+    the count as they read it) is the most similar, and the cosine similarities."""
+    import torch
+
+    from lerobot_policy_cyclemanip import language
+
+    def emb(n):
+        return language.encode([f"repeat it {n} times"], encoder, "", text)[0]
+
+    rows = []
+    for n in counts:
+        sims = {m: float(torch.nn.functional.cosine_similarity(emb(n), emb(m), dim=0)) for m in trained}
+        nearest = max(sims, key=sims.get)
+        rows.append({"count": n, "nearest_trained": nearest, "similarity": sims})
+    return rows
+
+
+def run_extrapolation(tasks: list[str], methods: list[str], out: Path, preset: Preset, cycles: str,
+                      device: str = "cpu") -> list[dict]:
+    """Evaluate the trained policies at commanded counts outside the trained range (`cycles`, e.g. "9-12"),
+    each executed as in the main evaluation; writes extrapolate/<cycles>/results.md and .json."""
+    from lerobot_cyclemanip.evaluate import load_reports
+    from lerobot_cyclemanip.generate import parse_cycles
+
+    lo, hi = parse_cycles(cycles)
+    folder = out / EXTRAPOLATE_DIR / cycles
+    rows = []
+    for task in tasks:
+        for method in methods:
+            if not preset.runs(task, method):
+                continue
+            ckpt = out / "train" / task / method / "checkpoints" / f"{preset.steps:06d}" / "pretrained_model"
+            record = out / "eval" / task / method / "execution.json"
+            coeff = (json.loads(record.read_text())["temporal_ensemble_coeff"] if record.exists()
+                     else trained_ensemble_coeff(ckpt))
+            ev = folder / task / method
+            m = _eval_run(task, ckpt, ev, folder / task / f"{method}.log", preset, preset.extrapolate_episodes, 1000,
+                          coeff, device, f"extrapolating {method} on {task}", cycles)
+            outcomes = {k: sum(outcome(r) == k for r in load_reports(ev / "cycle_reports.jsonl")) for k in OUTCOMES}
+            rows.append({"task": task, "method": method, "cycles": [lo, hi], "temporal_ensemble_coeff": coeff,
+                         "success_rate": m["overall"]["success_rate"], "cycle_deviation": m["overall"]["cycle_deviation"],
+                         "episodes": m["overall"]["episodes"], "per_n": m["per_n"], "outcomes": outcomes})
+    (folder / "results.json").write_text(json.dumps(rows, indent=2))
+    ns = list(range(lo, hi + 1))
+    lines = [f"# Commanded counts beyond the trained range: N = {lo}..{hi}", "",
+             f"Policies trained on N = 1..8 ({preset.steps} steps), evaluated at N = {lo}..{hi} on "
+             f"{preset.extrapolate_episodes} episodes per task and method (seeds 1000.., N = {lo} + seed mod "
+             f"{hi - lo + 1}); episode limits grow with N (1.5 x the expert's plan). Suc % / Cyc per N.", "",
+             "| task | method | " + " | ".join(f"N = {n}" for n in ns) + " | all |", "|---|---|" + "---|" * (len(ns) + 1)]
+    for r in rows:
+        cells = [f"{r['per_n'][str(n)]['success_rate']:.0f} / {r['per_n'][str(n)]['cycle_deviation']:.1f}"
+                 if str(n) in r["per_n"] else "-" for n in ns]
+        lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(cells)
+                     + f" | {r['success_rate']:.0f} / {r['cycle_deviation']:.2f} |")
+    lines += ["", "| task | method | " + " | ".join(OUTCOMES) + " |", "|---|---|" + "---|" * len(OUTCOMES)]
+    for r in rows:
+        lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(str(r["outcomes"][k]) for k in OUTCOMES) + " |")
+    try:
+        sims = count_similarity(range(lo, hi + 1), range(1, 9))
+    except Exception as err:  # the text encoder is optional for this table  # noqa: BLE001
+        sims, note = [], f"(the instruction-similarity table needs the MiniLM text encoder: {err})"
+    else:
+        note = ""
+    if sims:
+        (folder / "count_similarity.json").write_text(json.dumps(sims, indent=2))
+        lines += ["", "How the policies' frozen text encoder (MiniLM on the count) places the new counts: the most "
+                  "similar trained count and its cosine similarity.", "",
+                  "| count | nearest trained count | similarity | similarity to 8 |", "|---|---|---|---|"]
+        for r in sims:
+            lines.append(f"| {r['count']} | {r['nearest_trained']} | {r['similarity'][r['nearest_trained']]:.3f} | "
+                         f"{r['similarity'][8]:.3f} |")
+    elif note:
+        lines += ["", note]
+    (folder / "results.md").write_text("\n".join(lines) + "\n")
+    print((folder / "results.md").read_text())
+    return rows
+
+
+def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path, device: str = "cpu",
+              extrapolate: str | None = None) -> list[dict]:
     from gym_cyclemanip.tasks import TASKS
 
     if preset_name not in PRESETS:
@@ -542,6 +628,18 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
     bad = [m for m in methods if m not in METHODS]
     if bad:
         raise SystemExit(f"error: unknown method(s) {bad}; choose from {', '.join(METHODS)}")
+    if extrapolate:
+        from gym_cyclemanip.episode_limits import extrapolation_refusal
+        from lerobot_cyclemanip.generate import parse_cycles
+
+        try:
+            hi = parse_cycles(extrapolate)[1]
+        except ValueError as err:
+            raise SystemExit(f"error: --extrapolate: {err}") from None
+        refused = [extrapolation_refusal(TASKS[t], hi) for t in tasks if extrapolation_refusal(TASKS[t], hi)]
+        if refused:
+            raise SystemExit(f"error: --extrapolate {extrapolate}: " + "; ".join(refused)
+                             + " (nothing was run; leave that task out)")
     preset = PRESETS[preset_name]
     out.mkdir(parents=True, exist_ok=True)
     settings = {"preset": preset_name, "device": device, "tasks": tasks, "methods": methods, "settings": asdict(preset),
@@ -593,4 +691,7 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
     plot(out, tasks, methods, rows)
     print((out / "results.md").read_text())
     print(f"[bench] results in {out}/results.md, results.json, efficiency.md and plots/")
+    if extrapolate:
+        run_extrapolation(tasks, methods, out, preset, extrapolate, device)
+        print(f"[bench] beyond the trained counts: {out / EXTRAPOLATE_DIR / extrapolate}/results.md")
     return rows

@@ -195,7 +195,7 @@ def _bench(args) -> int:
     from lerobot_cyclemanip.bench import run_bench
 
     split = lambda text: [x.strip() for x in text.split(",") if x.strip()]  # noqa: E731
-    run_bench(split(args.tasks), split(args.methods), args.preset, Path(args.out), args.device)
+    run_bench(split(args.tasks), split(args.methods), args.preset, Path(args.out), args.device, args.extrapolate)
     return 0
 
 
@@ -282,6 +282,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--preset", default="cpu", help="smoke | cpu | paper")
     b.add_argument("--out", required=True, help="results folder; rerunning with it resumes")
     b.add_argument("--device", default="cpu", help="torch device for training and evaluation")
+    b.add_argument("--extrapolate", metavar="LO-HI",
+                   help="also evaluate every trained policy at commanded counts outside the trained 1..8, e.g. "
+                        "9-12 (tasks that cannot make that many cycles are refused)")
     b.set_defaults(func=_bench)
 
     v = sub.add_parser("viz", help="show a dataset episode or an evaluation episode in rerun")

@@ -22,6 +22,7 @@ from lerobot.envs.configs import EnvConfig
 # this module, which is what makes `gym_cyclemanip/<task>` known inside them.
 import gym_cyclemanip  # noqa: F401
 from gym_cyclemanip.environment_state import environment_state_dim
+from gym_cyclemanip.episode_limits import TRAINED_MAX_CYCLES, episode_limit, extrapolation_refusal, task_class
 
 
 @EnvConfig.register_subclass("cyclemanip")
@@ -34,7 +35,8 @@ class CycleManipEnvConfig(EnvConfig):
     n_points: int = 1024  # points in the cloud
     episode_length: int | None = None  # None: the task's registered max_episode_steps
     render_mode: str = "rgb_array"
-    cycles: str | None = None  # e.g. "1-8": evaluation seed s commands N = 1 + s mod 8 (even coverage)
+    cycles: str | None = None  # e.g. "1-8": evaluation seed s commands N = 1 + s mod 8 (even coverage);
+    # "9-12": counts beyond the trained range (refused where the task cannot make them; longer episodes)
     report_path: str | None = None  # append one JSON cycle report per evaluated episode here
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=lambda: {
@@ -51,6 +53,12 @@ class CycleManipEnvConfig(EnvConfig):
             env_dim = environment_state_dim(self.task)
         except ValueError as err:
             raise ValueError(f"--env.task: {err}") from None
+        if self.cycles:
+            from lerobot_cyclemanip.generate import parse_cycles
+
+            refusal = extrapolation_refusal(task_class(self.task), parse_cycles(self.cycles)[1])
+            if refusal:
+                raise ValueError(f"--env.cycles={self.cycles}: {refusal}")
         self.features = {
             "action": PolicyFeature(type=FeatureType.ACTION, shape=(14,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(14,)),
@@ -93,4 +101,11 @@ class CycleManipEnvConfig(EnvConfig):
                   "n_points": self.n_points}
         if self.episode_length is not None:
             kwargs["max_episode_steps"] = self.episode_length
+        elif self.cycles:
+            # Counts beyond the trained range need longer episodes: the limit grows with the largest N.
+            from lerobot_cyclemanip.generate import parse_cycles
+
+            hi = parse_cycles(self.cycles)[1]
+            if hi > TRAINED_MAX_CYCLES:
+                kwargs["max_episode_steps"] = episode_limit(self.task, hi)
         return kwargs

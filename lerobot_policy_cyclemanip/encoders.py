@@ -114,3 +114,4 @@ def pose_differences_recent_first(history: Tensor, pad: Tensor) -> Tensor:
     older_valid = torch.cat([~pad[:, 1:], torch.zeros_like(pad[:, :1])], dim=1)
     d = (history - older) * older_valid.unsqueeze(-1)
     return d * (~pad).unsqueeze(-1)
+

@@ -43,6 +43,7 @@ from torch import Tensor, nn
 from lerobot_cyclemanip.history_sampling import history_indices
 from lerobot_policy_cyclemanip import language
 from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig
+from lerobot_policy_cyclemanip.distributed import mean_over_processes
 from lerobot_policy_cyclemanip.encoders import (
     DenseHistoryEncoder,
     LowDimFrameEncoder,
@@ -330,7 +331,7 @@ class CycleManipPolicy(PreTrainedPolicy):
             loss = loss + c.progress_loss_weight * progress_loss
             info["progress_loss"] = float(progress_loss.detach())
             info["progress_accuracy"] = float((logits.argmax(-1) == label).float().mean())
-        return loss, info
+        return loss, mean_over_processes(info, loss.device)
 
     # ---- inference ----------------------------------------------------------------------------------------
     @torch.no_grad()

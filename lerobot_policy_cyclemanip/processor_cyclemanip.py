@@ -5,7 +5,8 @@ Unnormalizer -> Device(cpu). The standard steps keep their standard names, which
 `lerobot-train --resume` override (notes/lerobot-0.6.1.md §2a). The normaliser handles images (mean/std)
 and actions (min/max); STATE features pass it unchanged and the model scales them itself.
 
-`CycleManipHistoryStep` is the policy's own data path for training. A training batch from `lerobot-train`
+`CycleManipHistoryStep` is the policy's own data path for training (and `act_cyclemanip`'s, which takes only
+the dense history, the progress label and the chunk: `n_recent=0`, `high_overhead_key=None`). A training batch from `lerobot-train`
 holds the current frame of every key plus each sample's global `index`; the step replaces
     history_key        (B, D)        -> (B, L, D)   all frames back to the episode start, most recent first,
                                                     with `<history_key>_is_pad` (B, L)
@@ -53,15 +54,15 @@ class CycleManipHistoryStep(ProcessorStep):
     dataset_root: str | None = None  # the dataset being trained on; None: pass everything through
     repo_id: str | None = None
     history_key: str = "observation.ee_pose"
-    recent_key: str = "observation.state"
-    high_overhead_key: str = "observation.point_cloud"
+    recent_key: str | None = "observation.state"
+    high_overhead_key: str | None = "observation.point_cloud"  # None: no sparse history (act_cyclemanip)
     high_is_image: bool = False
     high_is_lowdim: bool = False  # a 1-D key (observation.environment_state): gathered from memory like the rest
     use_history: bool = True
     n_high_frames: int = 6
     high_sampling: str = "binary"
     max_history: int = 1024
-    n_recent: int = 6
+    n_recent: int = 6  # 0: leave recent_key as the current frame (act_cyclemanip)
     num_points: int = 1024
     point_channels: int = 3
     progress_bins: int = 10
@@ -86,7 +87,7 @@ class CycleManipHistoryStep(ProcessorStep):
     def store(self) -> EpisodeHistoryStore:
         if self._store is None:
             self._store = EpisodeHistoryStore(
-                self.dataset_root, self.history_key, self.recent_key,
+                self.dataset_root, self.history_key, self.recent_key if self.n_recent > 0 else None,
                 None if self.high_is_image else self.high_overhead_key, self.num_points, self.point_channels,
                 ACTION if self.horizon > 0 else None, high_is_lowdim=self.high_is_lowdim)
             if self.high_is_image:
@@ -107,14 +108,16 @@ class CycleManipHistoryStep(ProcessorStep):
             hist, pad = store.dense_history(index, self.max_history)
             obs[self.history_key] = torch.from_numpy(hist)
             comp[pad_key(self.history_key)] = torch.from_numpy(pad)
-        obs[self.recent_key] = torch.from_numpy(store.recent(index, self.n_recent))
-        rows = store.high_rows(index, self.n_high_frames, self.high_sampling)
-        if self.high_is_image:
-            obs[self.high_overhead_key] = self._video.frames(rows, store)
-        elif self.high_is_lowdim:
-            obs[self.high_overhead_key] = torch.from_numpy(store.columns[self.high_overhead_key][rows])
-        else:
-            obs[self.high_overhead_key] = torch.from_numpy(store.points[rows])
+        if self.n_recent > 0:
+            obs[self.recent_key] = torch.from_numpy(store.recent(index, self.n_recent))
+        if self.high_overhead_key is not None:
+            rows = store.high_rows(index, self.n_high_frames, self.high_sampling)
+            if self.high_is_image:
+                obs[self.high_overhead_key] = self._video.frames(rows, store)
+            elif self.high_is_lowdim:
+                obs[self.high_overhead_key] = torch.from_numpy(store.columns[self.high_overhead_key][rows])
+            else:
+                obs[self.high_overhead_key] = torch.from_numpy(store.points[rows])
         comp[PROGRESS_LABEL] = torch.from_numpy(store.progress(index, self.progress_bins))
         new = dict(transition)
         if self.horizon > 0:

@@ -76,12 +76,28 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     ckpt = out / "train" / "bottle_shaking" / "cyclemanip" / "checkpoints" / "000004" / "pretrained_model"
     stamp = (ckpt / "model.safetensors").stat().st_mtime
     (out / "eval" / "bottle_shaking" / "act" / "cycle_metrics.json").unlink()
-    second = bench(out)
+    second = bench(out, "--extrapolate", "9-10")
     assert second.returncode == 0, second.stderr[-3000:]
     assert "[bench] training" not in second.stdout and "[bench] generating" not in second.stdout
     assert "validating" not in second.stdout
     assert "[bench] evaluating act on bottle_shaking" in second.stdout and "evaluating cyclemanip " not in second.stdout
     assert (ckpt / "model.safetensors").stat().st_mtime == stamp
+    # ... and every trained policy evaluated at N = 9, 10, which no dataset commanded
+    extra = json.loads((out / "extrapolate" / "9-10" / "results.json").read_text())
+    assert [(r["task"], r["method"]) for r in extra] == [(r["task"], r["method"]) for r in rows]
+    for r in extra:
+        assert r["episodes"] == 2 and sorted(r["per_n"]) == ["10", "9"] and r["cycles"] == [9, 10]
+        reports = [json.loads(line) for line in (out / "extrapolate" / "9-10" / r["task"] / r["method"] /
+                                                 "cycle_reports.jsonl").read_text().splitlines()]
+        assert sorted(x["target_cycles"] for x in reports)[:2] == [9, 10]
+    text = (out / "extrapolate" / "9-10" / "results.md").read_text()
+    assert "| N = 9 | N = 10 |" in text and "nearest trained count" in text
+    # a task that cannot make 12 cycles is refused before anything runs, with the reason
+    refused = subprocess.run([str(BIN / "cyclemanip"), "bench", "--tasks", "bottle_shaking,carrot_cutting",
+                              "--preset", "smoke", "--out", str(tmp_path / "refused"), "--extrapolate", "9-12"],
+                             capture_output=True, text=True)
+    assert refused.returncode != 0 and "carrot_cutting allows at most 8 cycles" in refused.stderr
+    assert not (tmp_path / "refused").exists()
 
     # Other settings in the same folder: refused, nothing touched.
     third = subprocess.run([str(BIN / "cyclemanip"), "bench", "--tasks", "bottle_shaking", "--preset", "cpu",

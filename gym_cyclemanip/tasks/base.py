@@ -75,6 +75,9 @@ class CyclicTask(ABC):
     # A task whose count is fixed by its definition (MorseTapping: SOS is 9 taps). The env then
     # validates a requested target_cycles and ignores it; info["target_cycles"] reports this number.
     fixed_cycles: ClassVar[int | None] = None
+    # The most cycles the task's scene and expert allow (None: any); beyond it reset() refuses, saying why.
+    max_cycles: ClassVar[int | None] = None
+    max_cycles_reason: ClassVar[str] = ""
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)

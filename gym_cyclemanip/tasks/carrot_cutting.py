@@ -65,6 +65,8 @@ class CarrotCutting(CyclicTask):
     name = "carrot_cutting"
     gym_id = "CarrotCutting-v0"
     max_episode_steps = 460  # 1.5 x the expert's 306 steps at N = 8 (measured: 180 at N = 1, +18 per cut)
+    max_cycles = MAX_CUTS
+    max_cycles_reason = f"the carrot has room for {MAX_CUTS} cuts {CUT_STEP * 100:g} cm apart"
     object_body = "knife"
     extra_held_bodies = ("carrot",)
     bimanual = True

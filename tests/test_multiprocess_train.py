@@ -1,0 +1,104 @@
+"""Data-parallel training (issue 12): `accelerate launch` with 2 CPU processes (gloo) runs the real
+`lerobot-train` for `cyclemanip`: every process builds its own per-sample history, gradients are synchronised
+by LeRobot's accelerate path, logged metrics are averaged over the processes, one checkpoint is written, it
+resumes with 2 processes and loads in `lerobot-eval`. Stock `diffusion` through the same command is the
+control."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from test_policy import run
+
+BIN = Path(sys.executable).parent
+REPO = "local/multiprocess_test"
+TINY = ["--policy.type=cyclemanip", "--policy.preset=cpu_state", "--policy.fusion_dim=32",
+        "--policy.regression_hidden=32", "--policy.history_d_model=16", "--policy.history_ff=32",
+        "--policy.language_dim=16", "--policy.push_to_hub=false", "--policy.device=cpu"]
+
+
+def launch(*args, processes=2):
+    """The documented CPU command: accelerate's multi-process launcher, its processes told to use the CPU."""
+    env = dict(os.environ, MUJOCO_GL="egl", HF_HUB_OFFLINE="1", ACCELERATE_USE_CPU="true", OMP_NUM_THREADS="1")
+    cmd = [str(BIN / "accelerate"), "launch", "--multi_gpu", "--num_processes", str(processes), "--num_machines", "1",
+           "--mixed_precision", "no", "--dynamo_backend", "no", str(BIN / "lerobot-train"), *map(str, args)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
+    if proc.returncode != 0:
+        raise AssertionError(f"{' '.join(cmd)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
+    return proc.stdout + proc.stderr
+
+
+def losses(log: str, key: str) -> list[float]:
+    return [float(m) for m in re.findall(rf" {key}:([-\d.]+)", log)]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("multiprocess") / "bottle"
+    run(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 4, "--cycles", "1-2",
+        "--root", root, "--repo-id", REPO, "--workers", 2, "--state-only")
+    return root
+
+
+def test_two_processes_train_resume_and_evaluate(dataset, tmp_path):
+    out = tmp_path / "ddp"
+    common = [f"--dataset.repo_id={REPO}", f"--dataset.root={dataset}", "--batch_size=4", "--log_freq=1",
+              "--num_workers=0", "--policy.optimizer_lr=1e-3", "--policy.scheduler_warmup_steps=0"]
+    log = launch(*TINY, *common, f"--output_dir={out}", "--steps=30", "--save_freq=30")
+    assert "Effective batch size: 4 x 2 = 8" in log
+    loss = losses(log, "regression_loss")
+    assert len(loss) == 30 and sum(loss[-5:]) < sum(loss[:5])  # it learns
+    assert [p.name for p in (out / "checkpoints").iterdir() if p.name != "last"] == ["000030"]  # one writer
+    # the same files, weights and shapes as a single-process checkpoint
+    single = tmp_path / "single"
+    run(BIN / "lerobot-train", *TINY, *common, f"--output_dir={single}", "--steps=2", "--save_freq=2")
+    ddp_ckpt = out / "checkpoints" / "000030" / "pretrained_model"
+    one_ckpt = single / "checkpoints" / "000002" / "pretrained_model"
+    assert sorted(p.name for p in ddp_ckpt.iterdir()) == sorted(p.name for p in one_ckpt.iterdir())
+    from safetensors.torch import load_file
+
+    a, b = load_file(ddp_ckpt / "model.safetensors"), load_file(one_ckpt / "model.safetensors")
+    assert {k: v.shape for k, v in a.items()} == {k: v.shape for k, v in b.items()}
+    assert not any(k.startswith("module.") for k in a)  # saved unwrapped, loadable by anyone
+    assert int(a["ema_updates"]) == 30
+    # resume with 2 processes
+    resumed = launch(f"--config_path={ddp_ckpt / 'train_config.json'}", "--resume=true", "--steps=34",
+                     "--save_freq=34", "--num_workers=0")
+    assert "step:34" in resumed and "Effective batch size: 4 x 2 = 8" in resumed
+    ev = tmp_path / "eval"
+    run(BIN / "cyclemanip", "eval", f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
+        "--env.task=BottleShaking-v0", "--env.obs_type=state", "--env.episode_length=20", "--eval.n_episodes=2",
+        "--eval.batch_size=2", "--eval.use_async_envs=false", "--policy.device=cpu", f"--output_dir={ev}")
+    assert json.loads((ev / "cycle_metrics.json").read_text())["overall"]["episodes"] == 2
+
+
+def test_stock_diffusion_through_the_same_command(dataset, tmp_path):
+    log = launch("--policy.type=diffusion", "--policy.down_dims=[16,32]", "--policy.n_obs_steps=2",
+                 "--policy.horizon=8", "--policy.n_action_steps=4", "--policy.drop_n_last_frames=1",
+                 "--policy.push_to_hub=false", "--policy.device=cpu", f"--dataset.repo_id={REPO}",
+                 f"--dataset.root={dataset}", f"--output_dir={tmp_path / 'diffusion'}", "--batch_size=4",
+                 "--steps=3", "--save_freq=3", "--log_freq=1", "--num_workers=0")
+    assert "Effective batch size: 4 x 2 = 8" in log and "step:3" in log
+
+
+def _reduce_in_process(rank: int, path: str):
+    import torch.distributed as dist
+
+    from lerobot_policy_cyclemanip.distributed import mean_over_processes
+
+    dist.init_process_group("gloo", init_method=f"file://{path}", rank=rank, world_size=2)
+    out = mean_over_processes({"progress_accuracy": float(rank), "progress_loss": 2.0 + 2 * rank})
+    assert out == {"progress_accuracy": 0.5, "progress_loss": 3.0}, out
+    dist.destroy_process_group()
+
+
+def test_logged_metrics_are_averaged_over_processes(tmp_path):
+    from lerobot_policy_cyclemanip.distributed import mean_over_processes
+
+    assert mean_over_processes({"a": 1.0}) == {"a": 1.0}  # one process: unchanged
+    torch.multiprocessing.spawn(_reduce_in_process, args=(str(tmp_path / "rendezvous"),), nprocs=2, join=True)
