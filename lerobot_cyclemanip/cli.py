@@ -3,6 +3,9 @@
     cyclemanip generate --task bottle_shaking --episodes 100 --cycles 1-8 --root DIR --repo-id ORG/NAME
                         [--workers 2] [--seed 0] [--push-to-hub] [--overwrite]
                         [--state-only] [--noise SIGMA [--noise-fraction F] [--noise-rho R]] [--hold-steps 20]
+                        [--shard I/K]        only the episodes i with i mod K == I (one machine's part)
+    cyclemanip merge --root OUT --repo-id ORG/NAME SHARD_ROOT...  [--overwrite]
+                                             join the K shards into the dataset the unsharded command writes
     cyclemanip stats --root DIR [--plot F]   cycle statistics of a generated dataset (and a PNG)
     cyclemanip push --root DIR --repo-id ORG/NAME [--private]
     cyclemanip generate --task all ...       one dataset per task, in ROOT/<task>
@@ -39,7 +42,7 @@ def _command_line() -> str:
 
 
 def _generate(args) -> int:
-    from lerobot_cyclemanip.generate import GenerationPlan, generate, parse_cycles
+    from lerobot_cyclemanip.generate import GenerationPlan, generate, parse_cycles, parse_shard
 
     tasks = _tasks()
     if args.task != "all" and args.task not in tasks:
@@ -50,6 +53,13 @@ def _generate(args) -> int:
         cycles = parse_cycles(args.cycles)
     except ValueError as err:
         raise SystemExit(f"error: {err}") from None
+    try:
+        shard = parse_shard(args.shard) if getattr(args, "shard", None) is not None else None
+    except ValueError as err:
+        raise SystemExit(f"error: {err}") from None
+    if shard is not None and args.push_to_hub:
+        raise SystemExit("error: --push-to-hub pushes a whole dataset, not a shard: join the shards with "
+                         "`cyclemanip merge`, then `cyclemanip push` the merged dataset")
     if args.noise_fraction is not None and not args.noise:
         raise SystemExit("error: --noise-fraction needs --noise SIGMA (the noise's std in rad, e.g. 0.02)")
     noise_fraction = (1.0 if args.noise_fraction is None else args.noise_fraction) if args.noise else 0.0
@@ -62,7 +72,7 @@ def _generate(args) -> int:
             plan = GenerationPlan(task=task, episodes=args.episodes, cycles=cycles, repo_id=repo_id,
                                   seed=args.seed, image_size=args.image_size, n_points=args.n_points,
                                   state_only=args.state_only, noise_sigma=args.noise, noise_rho=args.noise_rho,
-                                  noise_fraction=noise_fraction, hold_steps=args.hold_steps)
+                                  noise_fraction=noise_fraction, hold_steps=args.hold_steps, shard=shard)
         except ValueError as err:
             raise SystemExit(f"error: {err}") from None
         try:
@@ -73,6 +83,18 @@ def _generate(args) -> int:
         print(f"dataset written to {root} (card: {root / 'README.md'})\n")
         if args.push_to_hub:
             _push(argparse.Namespace(root=str(root), repo_id=repo_id, private=args.private))
+    return 0
+
+
+def _merge(args) -> int:
+    from lerobot_cyclemanip.merge import MergeError, merge_shards
+
+    try:
+        root = merge_shards([Path(r) for r in args.shards], Path(args.root), args.repo_id, overwrite=args.overwrite)
+    except (MergeError, FileExistsError) as err:
+        raise SystemExit(f"error: {err}") from None
+    _print_stats(root)
+    print(f"merged {len(args.shards)} shards into {root} (card: {root / 'README.md'})")
     return 0
 
 
@@ -234,9 +256,20 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--hold-steps", type=int, default=20,
                    help="still frames recorded after each episode's end, the expert holding its final "
                         "target (default 20 = 1 s)")
+    g.add_argument("--shard", metavar="I/K",
+                   help="write only part I of K (0 <= I < K): the episodes i with i mod K == I, each exactly as "
+                        "the whole run writes it; join the K parts with `cyclemanip merge`")
     g.add_argument("--push-to-hub", action="store_true")
     g.add_argument("--private", action="store_true", help="with --push-to-hub: a private Hub repo")
     g.set_defaults(func=_generate)
+
+    m = sub.add_parser("merge", help="join the shards of `generate --shard I/K` into one dataset, equal to the "
+                                     "one the same generate command writes without --shard")
+    m.add_argument("--root", required=True, help="output folder of the merged dataset")
+    m.add_argument("--repo-id", required=True, help="ORG/NAME of the merged dataset")
+    m.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --root")
+    m.add_argument("shards", nargs="+", metavar="SHARD_ROOT", help="the K shard folders, in any order")
+    m.set_defaults(func=_merge)
 
     s = sub.add_parser("stats", help="cycle statistics of a generated dataset")
     s.add_argument("--root", required=True)

@@ -3,7 +3,8 @@
 Worker processes (spawned: forking after a GL context hangs, notes/mujoco-sim.md §1) simulate and
 render episodes; the parent writes them, in episode order, into one LeRobotDataset. The parent is the
 only writer because LeRobot 0.6.1 cannot merge datasets that have a 2-D column (its aggregation fails on
-the (N, 6) point cloud), so per-worker datasets could not be joined afterwards.
+the (N, 6) point cloud), so per-worker datasets could not be joined afterwards by it (merge.py joins the
+parts of `--shard`, below, with its own parquet writing).
 
 Nothing half-written ever looks like a dataset: everything is written to ROOT.partial/ and renamed to
 ROOT in one step at the very end, after the card and the generation record. An interrupted run leaves
@@ -16,6 +17,12 @@ depends only on (--seed, i, attempt): the same command gives the same dataset wi
 `--noise SIGMA` executes a share `--noise-fraction` of the episodes with arm-joint noise (recording.py);
 which ones is fixed by the plan (`GenerationPlan.is_noisy`), again independent of the workers. The record
 gives each episode's `noisy` flag and `attempts`, and the kept fraction of noisy and clean attempts.
+
+`--shard I/K` (`GenerationPlan.shard`) writes only the episodes i with i mod K == I of the dataset the
+same command writes whole, each exactly as the whole run would (seed, N and noise depend only on i), so
+that K machines can each write one part; `cyclemanip merge` (merge.py) joins the K parts into the whole
+dataset. A shard's record has the shard in its plan and each episode's index i in the whole dataset as
+its `episode_index` (its position in the shard is i // K).
 """
 
 from __future__ import annotations
@@ -48,8 +55,20 @@ class GenerationPlan:
     noise_rho: float = 0.9
     noise_fraction: float = 0.0  # share of noisy episodes
     hold_steps: int = 20  # still frames recorded after each episode's end
+    shard: tuple[int, int] | None = None  # (I, K): only the episodes i with i mod K == I; None: all
 
     def __post_init__(self):
+        if self.shard is not None:
+            index, count = (int(x) for x in self.shard)
+            object.__setattr__(self, "shard", (index, count))
+            if count < 1:
+                raise ValueError(f"--shard I/K needs K >= 1 parts, got K = {count}")
+            if not 0 <= index < count:
+                raise ValueError(f"--shard {index}/{count}: the part I must be one of 0..{count - 1} (0 <= I < K)")
+            if count > self.episodes:
+                raise ValueError(f"--shard {index}/{count} with --episodes {self.episodes}: K = {count} parts "
+                                 f"of {self.episodes} episodes would leave parts without episodes; use at most "
+                                 f"K = {self.episodes}")
         if not self.noise_sigma >= 0:
             raise ValueError(f"--noise must be >= 0 (rad), got {self.noise_sigma}")
         if not 0 <= self.noise_rho < 1:
@@ -58,6 +77,13 @@ class GenerationPlan:
             raise ValueError(f"--noise-fraction must be in [0, 1], got {self.noise_fraction}")
         if self.hold_steps < 0:
             raise ValueError(f"--hold-steps must be >= 0, got {self.hold_steps}")
+
+    def episode_indices(self) -> range:
+        """The indices i (in the whole dataset) of the episodes this plan writes, in order."""
+        if self.shard is None:
+            return range(self.episodes)
+        index, count = self.shard
+        return range(index, self.episodes, count)
 
     def target_cycles(self, index: int) -> int:
         lo, hi = self.cycles
@@ -78,6 +104,10 @@ class GenerationPlan:
     def to_json(self) -> dict:
         d = asdict(self)
         d["cycles"] = list(self.cycles)
+        if self.shard is None:
+            del d["shard"]  # an unsharded plan's record is what it was before shards existed
+        else:
+            d["shard"] = list(self.shard)
         return d
 
 
@@ -92,6 +122,22 @@ def parse_cycles(text: str) -> tuple[int, int]:
     if len(parts) != 2 or not 1 <= parts[0] <= parts[1]:
         raise ValueError(f"--cycles must look like '1-8' or '3' with 1 <= lo <= hi, got {text!r}")
     return parts[0], parts[1]
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    """'1/4' -> (1, 4): part I of K (0 <= I < K)."""
+    parts = text.split("/")
+    try:
+        index, count = (int(p) for p in parts) if len(parts) == 2 else (None, None)
+    except ValueError:
+        index = count = None
+    if index is None:
+        raise ValueError(f"--shard must look like I/K, part I of K parts (0 <= I < K), e.g. 0/4; got {text!r}")
+    if count < 1:
+        raise ValueError(f"--shard {text}: K, the number of parts, must be at least 1")
+    if not 0 <= index < count:
+        raise ValueError(f"--shard {text}: the part I must be one of 0..{count - 1} (0 <= I < K)")
+    return index, count
 
 
 _WORKER_ENV = None
@@ -157,15 +203,17 @@ def generate(plan: GenerationPlan, root: Path, workers: int = 2, overwrite: bool
 
     started = time.time()
     episodes = []
-    jobs = [(plan, i) for i in range(plan.episodes)]
+    jobs = [(plan, i) for i in plan.episode_indices()]
     ctx = mp.get_context("spawn")
     writer = EpisodeWriter(data_dir, plan.repo_id, plan.task, plan.image_size, plan.n_points,
                            vision=not plan.state_only)
-    with tqdm(total=plan.episodes, desc=f"{plan.task}", unit="ep", disable=not show_progress,
+    desc = plan.task if plan.shard is None else f"{plan.task} {plan.shard[0]}/{plan.shard[1]}"
+    with tqdm(total=len(jobs), desc=desc, unit="ep", disable=not show_progress,
               file=sys.stderr) as bar, writer:
-        with ctx.Pool(processes=max(1, min(workers, plan.episodes)), initializer=_worker_init,
+        with ctx.Pool(processes=max(1, min(workers, len(jobs))), initializer=_worker_init,
                       initargs=(plan,)) as pool:
-            for ep in pool.imap(_record, jobs):  # ordered: episode i is always the dataset's episode i
+            # ordered: episode i is always the dataset's episode i (a shard's episode i // K)
+            for ep in pool.imap(_record, jobs):
                 writer.add(ep)
                 episodes.append(_summary(ep))
                 bar.update(1)
