@@ -46,7 +46,7 @@ METHODS = ("cyclemanip", "cyclemanip_no_progress", "cyclemanip_no_history", "cyc
 COST_RANK = {"diffusion": 7, "act": 6, "cyclemanip_diffusion": 5, "act_cyclemanip": 4, "cyclemanip": 3,
              "cyclemanip_no_progress": 2, "cyclemanip_no_history": 1}
 USES_LANGUAGE = {"cyclemanip": True, "cyclemanip_no_progress": True, "cyclemanip_no_history": True,
-                 "cyclemanip_diffusion": True, "diffusion": False, "act": False, "act_cyclemanip": False}
+                 "cyclemanip_diffusion": True, "diffusion": False, "act": False, "act_cyclemanip": True}
 
 
 @dataclass
