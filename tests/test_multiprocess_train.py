@@ -47,17 +47,17 @@ def dataset(tmp_path_factory):
 
 def test_two_processes_train_resume_and_evaluate(dataset, tmp_path):
     out = tmp_path / "ddp"
-    common = [f"--dataset.repo_id={REPO}", f"--dataset.root={dataset}", "--batch_size=4", "--log_freq=1",
+    common = [f"--dataset.repo_id={REPO}", f"--dataset.root={dataset}", "--batch_size=16", "--log_freq=1",
               "--num_workers=0", "--policy.optimizer_lr=1e-3", "--policy.scheduler_warmup_steps=0"]
-    log = launch(*TINY, *common, f"--output_dir={out}", "--steps=30", "--save_freq=30")
-    assert "Effective batch size: 4 x 2 = 8" in log
-    loss = losses(log, "regression_loss")
-    assert len(loss) == 30 and sum(loss[-5:]) < sum(loss[:5])  # it learns
-    assert [p.name for p in (out / "checkpoints").iterdir() if p.name != "last"] == ["000030"]  # one writer
+    log = launch(*TINY, *common, f"--output_dir={out}", "--steps=200", "--save_freq=200")
+    assert "Effective batch size: 16 x 2 = 32" in log
+    loss = losses(log, "loss")
+    assert len(loss) == 200 and sum(loss[-20:]) / 20 < 0.8 * sum(loss[:5]) / 5  # it learns
+    assert [p.name for p in (out / "checkpoints").iterdir() if p.name != "last"] == ["000200"]  # one writer
     # the same files, weights and shapes as a single-process checkpoint
     single = tmp_path / "single"
     run(BIN / "lerobot-train", *TINY, *common, f"--output_dir={single}", "--steps=2", "--save_freq=2")
-    ddp_ckpt = out / "checkpoints" / "000030" / "pretrained_model"
+    ddp_ckpt = out / "checkpoints" / "000200" / "pretrained_model"
     one_ckpt = single / "checkpoints" / "000002" / "pretrained_model"
     assert sorted(p.name for p in ddp_ckpt.iterdir()) == sorted(p.name for p in one_ckpt.iterdir())
     from safetensors.torch import load_file
@@ -65,11 +65,11 @@ def test_two_processes_train_resume_and_evaluate(dataset, tmp_path):
     a, b = load_file(ddp_ckpt / "model.safetensors"), load_file(one_ckpt / "model.safetensors")
     assert {k: v.shape for k, v in a.items()} == {k: v.shape for k, v in b.items()}
     assert not any(k.startswith("module.") for k in a)  # saved unwrapped, loadable by anyone
-    assert int(a["ema_updates"]) == 30
+    assert int(a["ema_updates"]) == 200
     # resume with 2 processes
-    resumed = launch(f"--config_path={ddp_ckpt / 'train_config.json'}", "--resume=true", "--steps=34",
-                     "--save_freq=34", "--num_workers=0")
-    assert "step:34" in resumed and "Effective batch size: 4 x 2 = 8" in resumed
+    resumed = launch(f"--config_path={ddp_ckpt / 'train_config.json'}", "--resume=true", "--steps=204",
+                     "--save_freq=204", "--num_workers=0")
+    assert "step:204" in resumed and "Effective batch size: 16 x 2 = 32" in resumed
     ev = tmp_path / "eval"
     run(BIN / "cyclemanip", "eval", f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
         "--env.task=BottleShaking-v0", "--env.obs_type=state", "--env.episode_length=20", "--eval.n_episodes=2",
