@@ -3,6 +3,11 @@ targets, on every task; writes docs/rest_test.md and docs/rest_test.json.
 
     .venv/bin/python benchmarks/rest_bench.py                     # 48 episodes x 3 noise levels x 8 tasks
     .venv/bin/python benchmarks/rest_bench.py --episodes 8 --tasks bottle_shaking   # a smoke check
+    .venv/bin/python benchmarks/rest_bench.py --legacy 0,5 --tasks egg_beating --merge  # rerun some rows
+
+`--merge` replaces only the rows of the tasks it runs in the existing docs/rest_test.json (same episodes,
+seeds and noise levels required) and rewrites docs/rest_test.md from it; the page then says which rows
+were rerun, when and how.
 
 Noise N(0, sigma) is drawn independently at every control step for each of the 12 arm joint targets
 (not the grippers), for the whole episode, the ending included: the crudest model of a learned policy
@@ -119,9 +124,12 @@ def write_report(results: dict, command: str) -> None:
     (DOCS / "rest_test.json").write_text(json.dumps({"command": command, **results}, indent=1))
     m, sigmas = results["machine"], results["sigmas_mrad"]
     legacy = results.get("legacy", {})
+    updates = "".join(f" The rows of {', '.join(u['tasks'])} were rerun by `{u['command']}` on {u['date']} "
+                      f"({u['machine']['cpus']} CPUs, mujoco {u['machine']['mujoco']})."
+                      for u in results.get("updates", []))
     lines = ["# The end condition's rest test under jitter", "",
              f"Produced by `{command}` on {m['date']} ({m['cpus']} CPUs, Python {m['python']}, "
-             f"mujoco {m['mujoco']}).", "",
+             f"mujoco {m['mujoco']}).{updates}", "",
              f"The scripted expert of every task, {results['episodes']} episodes per task and noise level "
              f"(seeds {results['seed0']}.., N = 1..8 evenly), with white noise N(0, sigma) added at every "
              "control step to each of the 12 arm joint targets (not the grippers) for the whole episode, the "
@@ -171,10 +179,19 @@ def main() -> None:
     p.add_argument("--legacy", default="", help="noise levels (mrad) at which to also run the old "
                    "instantaneous rest test, e.g. 0,5; empty: none")
     p.add_argument("--no-write", action="store_true", help="print only; leave docs/ alone")
+    p.add_argument("--merge", action="store_true", help="replace only these tasks' rows in the existing "
+                   "docs/rest_test.json and .md (same episodes, seeds, noise levels)")
     args = p.parse_args()
     tasks = sorted(TASKS) if args.tasks == "all" else args.tasks.split(",")
     sigmas = [float(s) for s in args.sigmas.split(",")]
     legacy_sigmas = [float(s) for s in args.legacy.split(",")] if args.legacy else []
+    if args.merge:  # fail before the run, not after it
+        old = json.loads((DOCS / "rest_test.json").read_text())
+        here = {"episodes": args.episodes, "seed0": args.seed0, "sigmas_mrad": sigmas}
+        bad = [k for k in here if old[k] != here[k]]
+        if bad or old.get("legacy", {}).get("sigmas_mrad", []) != legacy_sigmas:
+            raise SystemExit(f"--merge: {', '.join(bad) or 'the --legacy noise levels'} differ from "
+                             "docs/rest_test.json's")
     import mujoco
 
     results = {"machine": {"date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count(),
@@ -203,9 +220,36 @@ def main() -> None:
         finally:
             CyclicTask.arms_still = current
     command = "python benchmarks/rest_bench.py " + " ".join(sys.argv[1:])
+    if args.merge:
+        command, results = merged(results, command.strip())
     if not args.no_write:
         write_report(results, command.strip())
         print(f"wrote {DOCS / 'rest_test.md'} and {DOCS / 'rest_test.json'}")
+
+
+def merged(new: dict, command: str) -> tuple[str, dict]:
+    """The existing docs/rest_test.json with the rows of the tasks in `new` replaced (for --merge);
+    returns its original command and the merged results, which record this update."""
+    old = json.loads((DOCS / "rest_test.json").read_text())
+    for key in ("episodes", "seed0", "sigmas_mrad"):
+        if old[key] != new[key]:
+            raise SystemExit(f"--merge: {key} is {new[key]} here but {old[key]} in docs/rest_test.json")
+    if new.get("legacy", {}).get("sigmas_mrad", old.get("legacy", {}).get("sigmas_mrad")) != \
+            old.get("legacy", {}).get("sigmas_mrad"):
+        raise SystemExit("--merge: the --legacy noise levels differ from docs/rest_test.json's")
+    original = old.pop("command")
+    for task, levels in new["tasks"].items():
+        old["tasks"][task] = levels
+        if "legacy" in old:
+            if task not in new.get("legacy", {}).get("tasks", {}):
+                raise SystemExit("--merge: docs/rest_test.json has legacy rows; run with the same --legacy")
+            old["legacy"]["tasks"][task] = new["legacy"]["tasks"][task]
+    old["tasks"] = dict(sorted(old["tasks"].items()))
+    if "legacy" in old:
+        old["legacy"]["tasks"] = dict(sorted(old["legacy"]["tasks"].items()))
+    old["updates"] = old.get("updates", []) + [{"tasks": sorted(new["tasks"]), "command": command,
+                                                 "date": new["machine"]["date"], "machine": new["machine"]}]
+    return original, old
 
 
 if __name__ == "__main__":

@@ -20,13 +20,15 @@ the dropper back in its stand) and both grippers withdrawn.
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import numpy as np
 
-from gym_cyclemanip.expert import Segment
+from gym_cyclemanip.expert import ExpertPlanningError, Segment
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import GRIPPER_MAX, WORLD_CONAFFINITY, WORLD_CONTYPE
-from gym_cyclemanip.scene import TABLE_Z
+from gym_cyclemanip.scene import SUBSTEPS, TABLE_Z
 from gym_cyclemanip.tasks.base import WITHDRAW_STEPS, CyclicTask
 from gym_cyclemanip.tasks.bottle_shaking import HeldTiltShakes
 from gym_cyclemanip.workcell import home_joint_vector
@@ -49,7 +51,16 @@ STAND_HEIGHT = 0.03
 DROP_HOVER = 0.03  # the expert's dropper tip waits this far above the mouth (at 2.5 cm, 5 mrad of
 #                    joint jitter on both arms dipped a waiting tip below DROP_LOW, an extra drop, in 5
 #                    of 48 episodes; 1 at 3 cm)...
-DROP_DIP = 0.004  # ...and dips to this far above it for each drop
+HOVER_APPROACH = 0.015  # ...which it reaches from this much higher: carried straight to the hover point
+#                         from the stand (5 cm lower), the tip came in from below and 5 mrad of jitter
+#                         dipped it under DROP_LOW over the mouth on arrival, an extra drop (1 of 48)
+DROP_DIP = 0.006  # ...and dips to this far above it for each drop,
+DIP_DWELL = 3  # ...staying there this many control steps: 5 mrad of jitter on both arms moves the tip and
+#                the mouth (the flask arm rocks the held flask on the table, up to 5 degrees) by several mm,
+#                and dips that only touched bottom (4 mm above the mouth) passed 15-21 mm from its axis
+#                in one episode of 48 (1 drop of 3; the mouth's radius is 12 mm)
+DROPPER_SETTLE_STEPS = 36  # control steps before the dropper arm closes on the dropper (reach, descend)
+MIN_LEAN = np.deg2rad(2)  # a settled dropper leaning less than this is taken as upright
 DROP_LOW = 0.012  # a drop: the tip comes within this height above the mouth, over it
 DROP_REARM = 0.02  # the next drop needs the tip back above this height first
 SHAKE_LIFT = 0.08  # the flask is lifted this far before shaking
@@ -73,7 +84,7 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
 class ChemicalMixing(CyclicTask):
     name = "chemical_mixing"
     gym_id = "ChemicalMixing-v0"
-    max_episode_steps = 540  # 1.5 x the expert's 362 steps at N = 8 (234 + 16 per shake; 250 at N = 1)
+    max_episode_steps = 540  # 1.37 x the expert's 395 steps at N = 8 (267 + 16 per shake; 283 at N = 1)
     object_body = "flask"
     extra_held_bodies = ("dropper",)
     bimanual = True
@@ -208,9 +219,17 @@ class ChemicalMixing(CyclicTask):
                 "drop_steps": [int(s) for s in self.drop_steps]}
 
     # ---- expert ------------------------------------------------------------------------------
+    def settled_dropper(self) -> tuple[np.ndarray, np.ndarray]:
+        """The dropper's axis (unit, tip to bulb) and tip position once it has settled in its stand,
+        simulated forward DROPPER_SETTLE_STEPS control steps from the current state with the arms held
+        where they are (on a copy of the state; the expert's arms do not touch it before the grasp)."""
+        d = copy.copy(self.wc.data)
+        mujoco.mj_step(self.wc.model, d, nstep=DROPPER_SETTLE_STEPS * SUBSTEPS)
+        return d.xmat[self.dropper_id].reshape(3, 3)[:, 2].copy(), d.xpos[self.dropper_id].copy()
+
     def solve_waypoints(self) -> dict[str, dict[str, np.ndarray]]:
         """Flask arm: "pre", "grasp" (on the clamp), "lift", "swing". Dropper arm: "pre", "grasp",
-        "lift", "hover" (tip over the mouth), "dip"."""
+        "lift", "approach" (above "hover"), "hover" (tip over the mouth), "dip"."""
         u = np.array([np.cos(self.tab_angle), np.sin(self.tab_angle)])
         tab = np.array([*(self.flask_xy + TAB_GRASP_OUT * u),
                         TABLE_Z + self.body_height + NECK_LEN / 2 + TAB_GRASP_ABOVE])
@@ -225,16 +244,36 @@ class ChemicalMixing(CyclicTask):
             candidates.append([("pre", tab + [0, 0, 0.08], upright), ("grasp", tab, upright),
                                ("lift", lift, upright), ("swing", lift + [0, 0, SHAKE_RISE], swing)])
         wps = {self.side: self.solve_first_reachable(candidates, side=self.side)}
-        tcp_above_tip = self.dropper_height - BULB_GRASP_BELOW
-        grasp = np.array([*self.stand_xy, TABLE_Z + tcp_above_tip])
-        mouth_xy = self.flask_xy
+        # The dropper stands on its 4 mm tube tip and leans against its stand's ring (8-9 degrees) within
+        # the first second, before the gripper gets there. Grasped at the stand's axis, its bulb was 1.5 cm
+        # off the grasp point (0.6-0.8 cm of it along the pads' 2.4 cm width, where they cannot centre it), and
+        # with 5 mrad of jitter the closing pads pushed it out sideways (3 of 48 episodes: no drop) or held
+        # it off-centre and tilted, its tip then caught the stand's ring when put back and it fell out
+        # (4 of 48). Closing slowly does not help: pushed upright slowly, it swivels round the ring to the
+        # pads' open side. So the expert grasps the dropper where it will be: the settled pose is simulated
+        # forward (nothing touches the dropper before the grasp), the fingers close across the lean (the
+        # leaning bulb lies along both pads, nothing pushes it over) and every later waypoint carries the
+        # held dropper's tip offset, so that the tip goes where an upright one would.
+        axis, tip = self.settled_dropper()
+        held = (self.dropper_height - BULB_GRASP_BELOW) * axis  # tcp minus the dropper's tip, while held
+        lean = float(np.arctan2(axis[1], axis[0]))
+        if np.linalg.norm(axis[:2]) < np.sin(MIN_LEAN):
+            held, tip, lean = np.array([0.0, 0.0, held @ axis]), np.array([*self.stand_xy, TABLE_Z]), 0.0
+        grasp = tip + held
+        mouth = np.array([*self.flask_xy, self.mouth_z_rest])
+        hover = mouth + [0, 0, DROP_HOVER] + held
         points = [("pre", grasp + [0, 0, 0.06]), ("grasp", grasp),
                   ("lift", grasp + [0, 0, STAND_HEIGHT + 0.05]),
-                  ("hover", np.array([*mouth_xy, self.mouth_z_rest + DROP_HOVER + tcp_above_tip])),
-                  ("dip", np.array([*mouth_xy, self.mouth_z_rest + DROP_DIP + tcp_above_tip]))]
-        wps[self.dropper_side] = self.solve_first_reachable(
-            [[(k, p, top_down_rotation(y)) for k, p in points] for y in (np.pi / 2, -np.pi / 2, 0.0, np.pi)],
-            side=self.dropper_side)
+                  ("approach", hover + [0, 0, HOVER_APPROACH]), ("hover", hover),
+                  ("dip", mouth + [0, 0, DROP_DIP] + held)]
+        candidates = [[(k, p, top_down_rotation(y)) for k, p in points]
+                      for y in lean + np.array([0.5, -0.5, 0.0, 1.0]) * np.pi]
+        try:
+            wps[self.dropper_side] = self.solve_first_reachable(candidates, side=self.dropper_side)
+        except ExpertPlanningError:  # "approach" out of reach: carry the dropper straight to "hover"
+            wps[self.dropper_side] = self.solve_first_reachable(
+                [[c for c in cand if c[0] != "approach"] for cand in candidates], side=self.dropper_side)
+            wps[self.dropper_side]["approach"] = wps[self.dropper_side]["hover"]
         return wps
 
     def _target(self, wps, flask_key: str, flask_grip: float, dropper_key: str | None,
@@ -254,9 +293,12 @@ class ChemicalMixing(CyclicTask):
                 Segment(q("grasp", "grasp", open_, open_), 12, "descend"),
                 Segment(q("grasp", "grasp"), 10, "grasp"),
                 Segment(q("grasp", "lift"), 12, "take dropper"),
-                Segment(q("grasp", "hover"), 16, "carry dropper")]
+                Segment(q("grasp", "approach"), 14, "carry dropper"),
+                Segment(q("grasp", "hover"), 6, "carry dropper")]
         for k in range(DROPS):
-            segs += [Segment(q("grasp", "dip"), 5, f"drop {k + 1}"), Segment(q("grasp", "hover"), 5, f"drop {k + 1}")]
+            segs += [Segment(q("grasp", "dip"), 5, f"drop {k + 1}"),
+                     Segment(q("grasp", "dip"), DIP_DWELL, f"drop {k + 1}"),
+                     Segment(q("grasp", "hover"), 5, f"drop {k + 1}")]
         segs += [Segment(q("grasp", "lift"), 16, "return dropper"),
                  Segment(q("grasp", "grasp"), 14, "stand dropper"),
                  Segment(q("grasp", "grasp", closed, open_), 8, "release dropper"),

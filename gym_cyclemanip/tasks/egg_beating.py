@@ -44,6 +44,18 @@ REV_TOLERANCE = np.deg2rad(45)
 MAX_STEP_ANGLE = np.deg2rad(90)
 MIN_RADIUS = 0.006
 MAX_TILT_UPRIGHT = np.deg2rad(15)
+# Letting go of the whisk. It is 13.5-16.5 cm tall on a base of 1.2-1.5 cm radius and tips over past ~12
+# degrees, and the fingers' position servo is barely damped (damping ratio ~0.04, ~17 Hz): a finger whose
+# target jumps by d overshoots by about d and swings back. Opened along a smoothstep over 8 control steps
+# (targets 4, 11, 20, 29, ... mm), the pads swung back to within 0.5-4 mm of the handle in the two steps
+# after they left it and, with the arms' 5-7 mrad of jitter, slapped the whisk to 2-7 rad/s: tilted > 10
+# degrees after the release in 23 of 48 episodes at 7 mrad (5 fell over; 3-4 of 48 at 5 mrad). So the grip
+# is first eased off (LOOSEN_GRIP: each pad's squeeze drops from 6-10 N to ~2.5 N, the whisk still held,
+# less friction to drag its top along with the jittering pads) and then opened in one jump, which leaves
+# the handle at once and swings back no closer than ~13 mm of it: > 10 degrees in 4 of 48, 1 fell (7 mrad,
+# same seeds).
+LOOSEN_GRIP = 0.006  # finger travel target while easing off (the pads touch the handle at 0.009)
+LOOSEN_STEPS = 2
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -58,7 +70,7 @@ def revolutions(angle_sum: float) -> int:
 class EggBeating(CyclicTask):
     name = "egg_beating"
     gym_id = "EggBeating-v0"
-    max_episode_steps = 550  # 1.5 x the expert's 366 steps at N = 8 (174 + 24 per circle; 198 at N = 1)
+    max_episode_steps = 550  # 1.48 x the expert's 371 steps at N = 8 (179 + 24 per circle; 203 at N = 1)
     object_body = "whisk"
     extra_held_bodies = ("bowl",)
     bimanual = True
@@ -246,7 +258,8 @@ class EggBeating(CyclicTask):
         segs += [Segment(q("above"), 10, "raise"),
                  Segment(q("lift"), 16, "carry back"),
                  Segment(q("grasp"), 14, "place"),
-                 Segment(q("grasp", "grasp", open_, open_), 8, "release"),
+                 Segment(q("grasp", "grasp", LOOSEN_GRIP), LOOSEN_STEPS, "release"),  # the bowl stays held
+                 Segment(q("grasp", "grasp", open_, open_), 1, "release"),
                  Segment(q("pre", "pre", open_, open_), WITHDRAW_STEPS, "withdraw"),
                  Segment(home_joint_vector(), 20, "return"),
                  Segment(home_joint_vector(), 12, "rest")]
