@@ -595,22 +595,14 @@ def run_extrapolation(tasks: list[str], methods: list[str], out: Path, preset: P
     lines += ["", "| task | method | " + " | ".join(OUTCOMES) + " |", "|---|---|" + "---|" * len(OUTCOMES)]
     for r in rows:
         lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(str(r["outcomes"][k]) for k in OUTCOMES) + " |")
-    try:
-        sims = count_similarity(range(lo, hi + 1), range(1, 9))
-    except Exception as err:  # the text encoder is optional for this table  # noqa: BLE001
-        sims, note = [], f"(the instruction-similarity table needs the MiniLM text encoder: {err})"
-    else:
-        note = ""
-    if sims:
-        (folder / "count_similarity.json").write_text(json.dumps(sims, indent=2))
-        lines += ["", "How the policies' frozen text encoder (MiniLM on the count) places the new counts: the most "
-                  "similar trained count and its cosine similarity.", "",
-                  "| count | nearest trained count | similarity | similarity to 8 |", "|---|---|---|---|"]
-        for r in sims:
-            lines.append(f"| {r['count']} | {r['nearest_trained']} | {r['similarity'][r['nearest_trained']]:.3f} | "
-                         f"{r['similarity'][8]:.3f} |")
-    elif note:
-        lines += ["", note]
+    sims = count_similarity(range(lo, hi + 1), range(1, 9))  # MiniLM ships in a PyPI wheel: always there
+    (folder / "count_similarity.json").write_text(json.dumps(sims, indent=2))
+    lines += ["", "How the policies' frozen text encoder (MiniLM on the count) places the new counts: the most "
+              "similar trained count and its cosine similarity.", "",
+              "| count | nearest trained count | similarity | similarity to 8 |", "|---|---|---|---|"]
+    for r in sims:
+        lines.append(f"| {r['count']} | {r['nearest_trained']} | {r['similarity'][r['nearest_trained']]:.3f} | "
+                     f"{r['similarity'][8]:.3f} |")
     (folder / "results.md").write_text("\n".join(lines) + "\n")
     print((folder / "results.md").read_text())
     return rows
@@ -636,7 +628,7 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
             hi = parse_cycles(extrapolate)[1]
         except ValueError as err:
             raise SystemExit(f"error: --extrapolate: {err}") from None
-        refused = [extrapolation_refusal(TASKS[t], hi) for t in tasks if extrapolation_refusal(TASKS[t], hi)]
+        refused = [r for r in (extrapolation_refusal(TASKS[t], hi) for t in tasks) if r]
         if refused:
             raise SystemExit(f"error: --extrapolate {extrapolate}: " + "; ".join(refused)
                              + " (nothing was run; leave that task out)")
