@@ -12,6 +12,11 @@ images if any; its CVAE, chunking and temporal ensembling are LeRobot's, with Le
 
     lerobot-train --policy.type=act_cyclemanip --dataset.repo_id=ORG/NAME --dataset.root=DIR ...
     lerobot-train --policy.type=act_cyclemanip --policy.use_progress_head=false ...
+    lerobot-train --policy.type=act_cyclemanip --policy.relative_actions=true ...   # chunks relative to q[t]
+
+With `relative_actions` ACT predicts a[t+k] - q[t] (q = the current joints, `observation.state`), z-scored per
+(chunk offset k, joint) from the training set, as the `cyclemanip` policy's cpu_state preset does; the CPU
+study (notes/learning-in-sim.md) found absolute joint targets stall at home. Off by default: ACT unchanged.
 
 The same adapter attaches to any policy that conditions on a set of tokens or one global vector: for SmolVLA
 or pi0 the history token would be appended to the action expert's prefix (the paper feeds ALL past joints
@@ -47,6 +52,9 @@ class ACTCycleManipConfig(ACTConfig):
     use_progress_head: bool = True
     progress_bins: int = 10
     progress_loss_weight: float = 0.1
+    # Predict the chunk relative to the current joints (see the module docstring); LeRobot's normaliser then
+    # passes actions through and the policy scales them itself.
+    relative_actions: bool = False
 
     # The training dataset, recorded by the policy when LeRobot builds it with the dataset's metadata
     # (lerobot-train gives the metadata to the policy but not to the processor factory, which reads it here).
@@ -54,6 +62,10 @@ class ACTCycleManipConfig(ACTConfig):
     dataset_repo_id: str | None = None
 
     def __post_init__(self):
+        if self.relative_actions:
+            from lerobot.configs import NormalizationMode
+
+            self.normalization_mapping = {**self.normalization_mapping, "ACTION": NormalizationMode.IDENTITY}
         super().__post_init__()
         from lerobot_policy_cyclemanip.configuration_cyclemanip import LANGUAGE_ENCODERS, LANGUAGE_TEXTS
 
@@ -77,6 +89,13 @@ class ACTCycleManipConfig(ACTConfig):
             raise ValueError(f"act_cyclemanip reads its dense history from {self.history_key!r}, which is not among "
                              f"the dataset's input features {sorted(self.input_features)}; set "
                              "--policy.history_key=... to a low-dim key that moves with the robot")
+        if self.relative_actions:
+            state = self.robot_state_feature
+            if state is None or state.shape != self.action_feature.shape:
+                raise ValueError("relative_actions predicts actions relative to 'observation.state', which must have "
+                                 f"the action's shape {self.action_feature.shape} (got "
+                                 f"{None if state is None else state.shape}); train with "
+                                 "--policy.relative_actions=false")
         if len(self.input_features[self.history_key].shape) != 1:
             raise ValueError(f"{self.history_key!r} has shape {self.input_features[self.history_key].shape}; the dense "
                              "history needs a 1-D low-dim key")

@@ -14,6 +14,10 @@ is a separate module and is left alone: the latent still encodes the action chun
 Training batches carry the per-sample history that `CycleManipHistoryStep` (the `cyclemanip` policy's step,
 with `n_recent=0` and no sparse key) attaches, with the action chunk and the progress label. At inference
 `select_action` keeps the episode's history itself (reset() forgets it); the progress label is never read.
+
+With `relative_actions`, ACT's targets become (a[t+k] - q[t] - mean[k]) / std[k] (the statistics of the
+training set, saved with the policy); `predict_action_chunk` turns its output back into absolute joint targets,
+so LeRobot's temporal ensembling and the action queue work on absolute actions as before.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F  # noqa: N812
 from lerobot.configs import NormalizationMode
+from lerobot.utils.constants import ACTION, OBS_STATE
 from lerobot.policies.act.modeling_act import ACTPolicy
 from torch import Tensor, nn
 
@@ -31,7 +36,7 @@ from lerobot_policy_cyclemanip import language
 from lerobot_policy_cyclemanip.configuration_act_cyclemanip import ACTCycleManipConfig
 from lerobot_policy_cyclemanip.distributed import mean_over_processes
 from lerobot_policy_cyclemanip.encoders import DenseHistoryEncoder, pose_differences_recent_first
-from lerobot_policy_cyclemanip.history_store import pose_difference_std
+from lerobot_policy_cyclemanip.history_store import pose_difference_std, relative_action_stats
 from lerobot_policy_cyclemanip.processor_cyclemanip import PROGRESS_LABEL, pad_key
 
 
@@ -59,6 +64,15 @@ class ACTCycleManipPolicy(ACTPolicy):
         # a loaded checkpoint overwrites it with the saved one).
         self.register_buffer("history_diff_scale", torch.ones(dim))
         self._set_history_scale(dataset_stats, dataset_meta)
+        if c.relative_actions:
+            # mean/std of a[t+k] - q[t] per (k, joint), and of the joints themselves (to undo LeRobot's
+            # normalisation of observation.state); from the dataset, then from a loaded checkpoint
+            action_dim = c.action_feature.shape[0]
+            self.register_buffer("relative_mean", torch.zeros(c.chunk_size, action_dim))
+            self.register_buffer("relative_std", torch.ones(c.chunk_size, action_dim))
+            self.register_buffer("state_mean", torch.zeros(action_dim))
+            self.register_buffer("state_std", torch.ones(action_dim))
+            self._set_relative_scales(dataset_stats, dataset_meta)
         self._history_inputs: tuple[Tensor, Tensor] | None = None
         self._tasks: list[str] | None = None
         self._history_out: Tensor | None = None
@@ -86,6 +100,27 @@ class ACTCycleManipPolicy(ACTPolicy):
         elif mode is not NormalizationMode.IDENTITY:
             raise ValueError(f"act_cyclemanip supports STATE normalisation MEAN_STD, MIN_MAX or IDENTITY, not {mode}")
         self.history_diff_scale.copy_(torch.as_tensor(scale, dtype=torch.float32))
+
+    def _set_relative_scales(self, dataset_stats, dataset_meta) -> None:
+        c = self.config
+        mode = c.normalization_mapping.get("STATE", NormalizationMode.IDENTITY)
+        if mode not in (NormalizationMode.MEAN_STD, NormalizationMode.IDENTITY):
+            raise ValueError(f"act_cyclemanip's relative_actions supports STATE normalisation MEAN_STD or IDENTITY, "
+                             f"not {mode}")
+        stats = (dataset_stats or {}).get(OBS_STATE)
+        if mode is NormalizationMode.MEAN_STD and stats is not None:
+            self.state_mean.copy_(torch.as_tensor(np.asarray(stats["mean"], dtype=np.float32).reshape(-1)))
+            # LeRobot's normaliser divides by std + 1e-8
+            self.state_std.copy_(torch.as_tensor(np.asarray(stats["std"], dtype=np.float32).reshape(-1) + 1e-8))
+        root = getattr(dataset_meta, "root", None) if dataset_meta is not None else None
+        if root is not None:
+            mean, std = relative_action_stats(root, OBS_STATE, c.chunk_size)
+            self.relative_mean.copy_(torch.as_tensor(mean))
+            self.relative_std.copy_(torch.as_tensor(std))
+
+    def _joints(self, batch: dict[str, Tensor]) -> Tensor:
+        """(B, A) the current joints in radians, from the normalised observation.state."""
+        return batch[OBS_STATE] * self.state_std + self.state_mean
 
     # ---- the hooks that put the history token into ACT ------------------------------------------------
     def _extra_tokens(self) -> Tensor:
@@ -134,6 +169,9 @@ class ACTCycleManipPolicy(ACTPolicy):
                            "which lerobot-train builds for --policy.type=act_cyclemanip")
         self._history_inputs = (batch[c.history_key], batch[pad_key(c.history_key)])
         self._tasks = batch.get("task")
+        if c.relative_actions:  # raw actions (the normaliser passes them), relative and z-scored per offset
+            rel = (batch[ACTION] - self._joints(batch).unsqueeze(1) - self.relative_mean) / self.relative_std
+            batch = {**batch, ACTION: rel}
         try:
             loss, info = super().forward(batch)
             if self.progress_head is not None:
@@ -176,7 +214,10 @@ class ACTCycleManipPolicy(ACTPolicy):
         self._history_inputs = (history, torch.zeros(history.shape[:2], dtype=torch.bool, device=history.device))
         self._tasks = batch.get("task")
         try:
-            return super().predict_action_chunk(batch)
+            chunk = super().predict_action_chunk(batch)
+            if self.config.relative_actions:
+                chunk = chunk * self.relative_std + self.relative_mean + self._joints(batch).unsqueeze(1)
+            return chunk
         finally:
             self._history_inputs, self._tasks = None, None
 

@@ -152,3 +152,45 @@ def test_lerobot_train_resume_then_lerobot_eval(dataset, tmp_path):
         "--policy.device=cpu", f"--output_dir={ev}")
     metrics = json.loads((ev / "cycle_metrics.json").read_text())
     assert metrics["overall"]["episodes"] == 2 and sorted(metrics["per_n"]) == ["1", "2"]
+
+
+def test_relative_actions_train_on_offsets_from_the_joints_and_act_in_absolute_targets(dataset, tmp_path):
+    from lerobot_policy_cyclemanip.history_store import relative_action_stats
+    from lerobot_policy_cyclemanip.modeling_act_cyclemanip import ACTCycleManipPolicy
+
+    torch.manual_seed(0)
+    ds, policy, pre, post = build(dataset, relative_actions=True)
+    mean, std = relative_action_stats(dataset, "observation.state", TINY["chunk_size"])
+    np.testing.assert_allclose(policy.relative_mean.numpy(), mean)
+    np.testing.assert_allclose(policy.relative_std.numpy(), std)
+    # the normaliser leaves actions raw (the policy scales them per chunk offset); its target is a - q[t]
+    picks = [3, 50]
+    batch = pre(collate(ds, picks))
+    raw = torch.stack([ds[i + k]["action"] for i in picks for k in range(8)]).reshape(2, 8, 14)
+    torch.testing.assert_close(batch["action"], raw)
+    q = torch.stack([ds[i]["observation.state"] for i in picks])
+    torch.testing.assert_close(policy._joints(batch), q, atol=1e-5, rtol=0)
+    targets = []
+    handle = policy.model.register_forward_pre_hook(lambda m, a: targets.append(a[0]["action"].clone()))
+    loss, _ = policy.forward(batch)
+    handle.remove()
+    assert torch.isfinite(loss)
+    torch.testing.assert_close(targets[0], (raw - q.unsqueeze(1) - policy.relative_mean) / policy.relative_std)
+    # acting: a zero model output is the mean offset from the current joints, in absolute joint targets
+    policy.eval()
+    handle = policy.model.action_head.register_forward_hook(lambda m, a, out: torch.zeros_like(out))
+    item = ds[30]
+    obs = {k: item[k].unsqueeze(0) for k in ("observation.state", "observation.ee_pose",
+                                               "observation.environment_state")}
+    chunk = policy.predict_action_chunk(pre({**obs, "task": ["shake the bottle 2 times"]}))
+    handle.remove()
+    torch.testing.assert_close(chunk[0], item["observation.state"] + policy.relative_mean, atol=1e-5, rtol=0)
+    # the scales travel with the checkpoint
+    policy.save_pretrained(tmp_path / "rel")
+    loaded = ACTCycleManipPolicy.from_pretrained(tmp_path / "rel")
+    assert loaded.config.relative_actions
+    torch.testing.assert_close(loaded.relative_std, policy.relative_std)
+    torch.testing.assert_close(loaded.state_mean, policy.state_mean)
+    with pytest.raises(ValueError, match="observation.state"):
+        build(dataset, relative_actions=True, input_features={
+            k: v for k, v in policy.config.input_features.items() if k != "observation.state"})
