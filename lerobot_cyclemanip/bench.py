@@ -17,7 +17,8 @@ cycle reports) on the same seeds, whose commanded counts cover N = 1..8 evenly. 
 
 Resumable: a finished dataset, training or evaluation is reused; a training cut off mid-way resumes from its
 last checkpoint with `--resume=true`. Presets: `smoke` (minutes; checks the pipeline, asserts nothing about
-success), `cpu` (about 2 hours on 2 cores for two tasks and six methods), `paper` (GPU scale).
+success), `cpu` (14k steps: about an hour on 2 cores for two tasks and the cyclemanip family, several more
+for stock ACT and diffusion, whose LeRobot loader dominates), `paper` (GPU scale).
 """
 
 from __future__ import annotations
@@ -113,10 +114,12 @@ PRESETS = {
     # every method the same data, steps and batch; two trainings at a time on one thread each. Sizes: the
     # diffusion UNets (stock and cyclemanip's diffusion head) have widths 32/64/128, 1.1 M parameters against
     # cyclemanip's 0.77 M (at 64/128/256, 4.2 M, a step cost 0.19 s of update alone); ACT has 128-wide layers
-    # and LeRobot's temporal ensembling, the same smoothing cyclemanip executes with. 7,000 steps: measured per
-    # step at batch 64 (update + LeRobot's loader for diffusion and ACT, ~0.2 s of it the loader), the
-    # preset then takes about 2 hours.
-    "cpu": Preset(demos=480, steps=7_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=1750,
+    # and LeRobot's temporal ensembling, the same smoothing cyclemanip executes with. 14,000 steps: at 7,000
+    # cyclemanip reached 46-52% (docs/results_cpu_7k.md), and the 14,000-step checkpoint of a longer run 90% and
+    # 88%; samples were the largest lever in every run. Measured per step at batch 64 on one core: cyclemanip
+    # 0.07 s, the short window 0.03 s, ACT 0.27 s and stock diffusion 0.65 s (most of both LeRobot's loader),
+    # so the cyclemanip family takes about an hour for two tasks and the stock policies several more.
+    "cpu": Preset(demos=480, steps=14_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=3500,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
                   ensemble_candidates=[0.01, -1.0], validation_episodes=16,
