@@ -115,8 +115,8 @@ PRESETS = {
     # diffusion UNets (stock and cyclemanip's diffusion head) have widths 32/64/128, 1.1 M parameters against
     # cyclemanip's 0.77 M (at 64/128/256, 4.2 M, a step cost 0.19 s of update alone); ACT has 128-wide layers
     # and LeRobot's temporal ensembling, the same smoothing cyclemanip executes with. 14,000 steps: at 7,000
-    # cyclemanip reached 46-52% (docs/results_cpu_7k.md), and the 14,000-step checkpoint of a longer run 90% and
-    # 88%; samples were the largest lever in every run. Measured per step at batch 64 on one core: cyclemanip
+    # cyclemanip reached 46-52% (docs/results_cpu_7k.md), at 14,000 73-81% and at 28,000 (cyclemanip alone) 92-94%
+    # (docs/results.md); samples were the largest lever in every run. Measured per step at batch 64 on one core: cyclemanip
     # 0.07 s, the short window 0.03 s, ACT 0.27 s and stock diffusion 0.65 s (most of both LeRobot's loader),
     # so the cyclemanip family takes about an hour for two tasks and the stock policies several more.
     "cpu": Preset(demos=480, steps=14_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=3500,
