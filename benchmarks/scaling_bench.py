@@ -39,6 +39,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from lerobot_cyclemanip.bench import PRESETS, method_flags, training_curve  # noqa: E402
+from lerobot_cyclemanip.launch_watch import run_launch  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -199,9 +200,18 @@ def training(work: Path, dataset: Path, steps: int, batch: int, log_freq: int) -
         out = t / key
         cmd = train_cmd(flags, dataset, out, processes, steps, batch, log_freq)
         env = child_env(threads, **({"ACCELERATE_USE_CPU": "true"} if processes > 1 else {}))
-        wall = run_together([(cmd, t / f"{key}.log", env)])
+        if processes > 1:  # accelerate launch: a process may hang in gloo's teardown after training (launch_watch)
+            t0 = time.perf_counter()
+            launched = run_launch(cmd, t / f"{key}.log", env, timeout_s=3600)
+            wall = time.perf_counter() - t0
+            if launched["returncode"] != 0:
+                raise RuntimeError(f"accelerate launch failed (exit {launched['returncode']}); log: {t / f'{key}.log'}")
+        else:
+            launched = {"teardown_hang": False}
+            wall = run_together([(cmd, t / f"{key}.log", env)])
         row = {"label": label, "processes": processes, "threads_per_process": threads, "batch_per_process": batch,
-               "steps": steps, "wall_s": wall, "wall_samples_per_s": processes * batch * steps / wall,
+               "steps": steps, "wall_s": wall, "teardown_hang": launched["teardown_hang"],
+               "wall_samples_per_s": processes * batch * steps / wall,
                **step_timing(t / f"{key}.log", log_freq, processes, batch),
                "checkpoint": str(out / "checkpoints" / "last" / "pretrained_model"),
                "command": ("ACCELERATE_USE_CPU=true " if processes > 1 else "") + f"OMP_NUM_THREADS={threads} "
@@ -406,7 +416,9 @@ def write_report(out: Path, results: dict, command: str) -> None:
     for r in t["rows"].values():
         lines.append(f"| {r['label']} | {r['batch_per_process']} | {r['timed_steps']} | {r['step_s'] * 1000:.0f} | "
                      f"{r['data_s'] * 1000:.0f} / {r['update_s'] * 1000:.0f} | {r['samples_per_s']:.0f} | "
-                     f"{r['samples_per_s'] / base:.2f} | {r['wall_s']:.1f} |")
+                     f"{r['samples_per_s'] / base:.2f} | {r['wall_s']:.1f}"
+                     + (" (a process hung in gloo's teardown after training: ended 60 s later)" if r.get("teardown_hang")
+                        else "") + " |")
     ratios = t["ratios"]
     lines += ["", "Samples/s = processes x batch / step, the step being LeRobot's logged data_s + updt_s (the slowest "
               "rank's) averaged after the first logged window (warm-up); start-up, logging and checkpointing are "

@@ -39,6 +39,7 @@ from gym_cyclemanip.scene import TABLE_Z  # noqa: E402
 from gym_cyclemanip.tasks import TASKS  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
+OTHER_SCRIPTS = "<!-- below: sections measured by other scripts (scaling_bench.py, loader_bench.py) -->"
 
 
 def expert_rollouts(task: str, episodes: int, obs_type: str, seed0: int = 50_000):
@@ -194,7 +195,10 @@ def write_report(results: dict, command: str) -> None:
               f"| 16-bit depth PNG (lossless, mm) + rebuild | {g['depth_png_bytes_per_frame'] / 1e3:.1f} kB | "
               f"{g['decode_depth_png_ms']:.2f} ms decode + {g['rebuild_cloud_ms']:.2f} ms unproject/crop/sample |",
               "", storage_conclusion(g)]
-    (DOCS / "benchmarks.md").write_text("\n".join(lines) + "\n")
+    page = DOCS / "benchmarks.md"
+    # The sections other benchmark scripts measured (scaling, LeRobot's loader) follow this marker and stay.
+    kept = page.read_text().partition(OTHER_SCRIPTS)[2] if page.exists() else ""
+    page.write_text("\n".join(lines) + "\n" + (f"\n{OTHER_SCRIPTS}{kept}" if kept else ""))
 
 
 def task_pictures() -> dict:

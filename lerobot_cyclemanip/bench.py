@@ -114,12 +114,14 @@ PRESETS = {
     # every method the same data, steps and batch; two trainings at a time on one thread each. Sizes: the
     # diffusion UNets (stock and cyclemanip's diffusion head) have widths 32/64/128, 1.1 M parameters against
     # cyclemanip's 0.77 M (at 64/128/256, 4.2 M, a step cost 0.19 s of update alone); ACT has 128-wide layers
-    # and LeRobot's temporal ensembling, the same smoothing cyclemanip executes with. 14,000 steps: at 7,000
-    # cyclemanip reached 46-52% (docs/results_cpu_7k.md), at 14,000 73-81% and at 28,000 (cyclemanip alone) 92-94%
-    # (docs/results.md); samples were the largest lever in every run. Measured per step at batch 64 on one core: cyclemanip
-    # 0.07 s, the short window 0.03 s, ACT 0.27 s and stock diffusion 0.65 s (most of both LeRobot's loader),
-    # so the cyclemanip family takes about an hour for two tasks and the stock policies several more.
-    "cpu": Preset(demos=480, steps=14_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=3500,
+    # and LeRobot's temporal ensembling, the same smoothing cyclemanip executes with. 28,000 steps: at 7,000
+    # cyclemanip reached 46-52% (docs/results_cpu_7k.md), at 14,000 73-81% (docs/results_cpu_14k.md), at 28,000
+    # 92-94% (docs/results.md); samples were the largest lever in every run. Per step at batch 64 on one core
+    # (two trainings at a time): cyclemanip 0.07 s, the short window 0.03 s; stock ACT 0.13 s and diffusion
+    # 0.15 s with the column cache (0.31 s and 0.67 s without: benchmarks/loader_bench.py). That is about 2 h
+    # for the cyclemanip family on two tasks and 2.5 h more for the stock policies and the diffusion head: over
+    # the 2.5 h this preset was first sized for, which 14,000 steps met at 73-81% success.
+    "cpu": Preset(demos=480, steps=28_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=7000,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
                   ensemble_candidates=[0.01, -1.0], validation_episodes=16,
@@ -197,8 +199,13 @@ def dataset_for(task: str, out: Path, preset: Preset) -> Path:
     return root
 
 
-_TRAIN_WRAPPER = (  # lerobot-train in this process, then its own peak RSS (so each method's memory is its own)
+# lerobot-train in this process, then its own peak RSS (so each method's memory is its own). Every method's
+# delta queries go through the column cache (column_cache.py: LeRobot's samples, without the per-query copy
+# of the dataset's Features that made the loader most of stock diffusion's and ACT's step).
+_TRAIN_WRAPPER = (
     "import resource, sys, json\n"
+    "from lerobot_cyclemanip.column_cache import install\n"
+    "install()\n"
     "from lerobot.scripts.lerobot_train import main\n"
     "out = sys.argv.pop(1)\n"
     "sys.argv[0] = 'lerobot-train'\n"

@@ -7,13 +7,16 @@ control."""
 import json
 import os
 import re
-import subprocess
+import socket
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
 import torch
 from test_policy import run
+
+from lerobot_cyclemanip.launch_watch import run_launch
 
 BIN = Path(sys.executable).parent
 REPO = "local/multiprocess_test"
@@ -22,15 +25,28 @@ TINY = ["--policy.type=cyclemanip", "--policy.preset=cpu_state", "--policy.fusio
         "--policy.language_dim=16", "--policy.push_to_hub=false", "--policy.device=cpu"]
 
 
-def launch(*args, processes=2):
-    """The documented CPU command: accelerate's multi-process launcher, its processes told to use the CPU."""
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def launch(*args, log: Path, processes=2):
+    """The documented CPU command: accelerate's multi-process launcher, its processes told to use the CPU.
+    Each launch rendezvouses on its own free port (not the default 29500 of the launch before). A process
+    that finished training but hangs in PyTorch's gloo teardown is ended (lerobot_cyclemanip.launch_watch) and
+    the test goes on to check what was written; a hang during training fails with every process's stack."""
     env = dict(os.environ, MUJOCO_GL="egl", HF_HUB_OFFLINE="1", ACCELERATE_USE_CPU="true", OMP_NUM_THREADS="1")
-    cmd = [str(BIN / "accelerate"), "launch", "--multi_gpu", "--num_processes", str(processes), "--num_machines", "1",
-           "--mixed_precision", "no", "--dynamo_backend", "no", str(BIN / "lerobot-train"), *map(str, args)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
-    if proc.returncode != 0:
-        raise AssertionError(f"{' '.join(cmd)} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
-    return proc.stdout + proc.stderr
+    cmd = [BIN / "accelerate", "launch", "--multi_gpu", "--num_processes", str(processes), "--num_machines", "1",
+           "--main_process_port", str(_free_port()), "--mixed_precision", "no", "--dynamo_backend", "no",
+           BIN / "lerobot-train", *args]
+    result = run_launch(cmd, log, env, timeout_s=600, exit_grace_s=60)
+    text = log.read_text()
+    if result["teardown_hang"]:
+        warnings.warn(f"a process hung after 'End of training' (PyTorch gloo teardown) and was ended: {log}")
+    elif result["returncode"] != 0:
+        raise AssertionError(f"{' '.join(map(str, cmd))} failed:\n{text[-6000:]}")
+    return text
 
 
 def losses(log: str, key: str) -> list[float]:
@@ -49,7 +65,7 @@ def test_two_processes_train_resume_and_evaluate(dataset, tmp_path):
     out = tmp_path / "ddp"
     common = [f"--dataset.repo_id={REPO}", f"--dataset.root={dataset}", "--batch_size=16", "--log_freq=1",
               "--num_workers=0", "--policy.optimizer_lr=1e-3", "--policy.scheduler_warmup_steps=0"]
-    log = launch(*TINY, *common, f"--output_dir={out}", "--steps=200", "--save_freq=200")
+    log = launch(*TINY, *common, f"--output_dir={out}", "--steps=200", "--save_freq=200", log=tmp_path / "ddp.log")
     assert "Effective batch size: 16 x 2 = 32" in log
     loss = losses(log, "loss")
     assert len(loss) == 200 and sum(loss[-20:]) / 20 < 0.8 * sum(loss[:5]) / 5  # it learns
@@ -68,7 +84,7 @@ def test_two_processes_train_resume_and_evaluate(dataset, tmp_path):
     assert int(a["ema_updates"]) == 200
     # resume with 2 processes
     resumed = launch(f"--config_path={ddp_ckpt / 'train_config.json'}", "--resume=true", "--steps=204",
-                     "--save_freq=204", "--num_workers=0")
+                     "--save_freq=204", "--num_workers=0", log=tmp_path / "resume.log")
     assert "step:204" in resumed and "Effective batch size: 16 x 2 = 32" in resumed
     ev = tmp_path / "eval"
     run(BIN / "cyclemanip", "eval", f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
@@ -82,7 +98,7 @@ def test_stock_diffusion_through_the_same_command(dataset, tmp_path):
                  "--policy.horizon=8", "--policy.n_action_steps=4", "--policy.drop_n_last_frames=1",
                  "--policy.push_to_hub=false", "--policy.device=cpu", f"--dataset.repo_id={REPO}",
                  f"--dataset.root={dataset}", f"--output_dir={tmp_path / 'diffusion'}", "--batch_size=4",
-                 "--steps=3", "--save_freq=3", "--log_freq=1", "--num_workers=0")
+                 "--steps=3", "--save_freq=3", "--log_freq=1", "--num_workers=0", log=tmp_path / "diffusion.log")
     assert "Effective batch size: 4 x 2 = 8" in log and "step:3" in log
 
 

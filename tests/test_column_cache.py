@@ -1,0 +1,84 @@
+"""The column cache (lerobot_cyclemanip/column_cache.py) gives LeRobot's own samples: every key, dtype and value
+of LeRobotDataset items with delta timestamps (padding at both episode ends included), for the whole dataset
+and for an episode subset; and `python -m lerobot_cyclemanip.column_cache` is lerobot-train with it."""
+
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from test_policy import run
+
+BIN = Path(sys.executable).parent
+REPO = "local/column_cache_test"
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("column_cache") / "bottle"
+    run(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 3, "--cycles", "1-2",
+        "--root", root, "--repo-id", REPO, "--state-only")
+    return root
+
+
+def _items(root, episodes, indices, cached):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_cyclemanip import column_cache
+
+    fps = 20
+    delta = {"observation.state": [-2 / fps, -1 / fps, 0], "observation.environment_state": [-1 / fps, 0],
+             "action": [i / fps for i in range(-1, 9)]}
+    ds = LeRobotDataset(REPO, root=root, delta_timestamps=delta, episodes=episodes)
+    assert ds.meta.fps == fps
+    if cached:
+        column_cache.install()
+    try:
+        return [ds[i] for i in indices(len(ds))], ds
+    finally:
+        column_cache.uninstall()
+
+
+@pytest.mark.parametrize("episodes", [None, [0, 2]])
+def test_cached_queries_return_lerobots_samples(dataset, episodes):
+    def indices(n):  # both ends of the (selected) data, where the queries pad, and the middle
+        return [0, 1, 2, n // 2, n - 3, n - 2, n - 1]
+
+    stock, _ = _items(dataset, episodes, indices, cached=False)
+    cached, ds = _items(dataset, episodes, indices, cached=True)
+    assert sorted(k for k, v in ds.reader._cyclemanip_column_cache.items() if v is not None and k != "_dataset") == [
+        "action", "observation.environment_state", "observation.state"]  # the cache answered every query
+    for a, b in zip(stock, cached, strict=True):
+        assert a.keys() == b.keys()
+        for key, value in a.items():
+            if isinstance(value, torch.Tensor):
+                assert value.dtype == b[key].dtype and value.shape == b[key].shape, key
+                assert torch.equal(value, b[key]), key
+            else:
+                assert value == b[key], key
+    assert any(bool(item["action_is_pad"].any()) for item in stock)  # the ends really were padded
+    assert stock[0]["observation.state"].shape == (3, 14)
+
+
+def test_uninstall_restores_lerobots_method():
+    from lerobot.datasets.dataset_reader import DatasetReader
+
+    from lerobot_cyclemanip import column_cache
+
+    original = DatasetReader._query_hf_dataset
+    column_cache.install()
+    column_cache.install()  # idempotent
+    assert DatasetReader._query_hf_dataset is not original
+    column_cache.uninstall()
+    assert DatasetReader._query_hf_dataset is original
+
+
+def test_lerobot_train_through_the_cache_trains_stock_diffusion(dataset, tmp_path):
+    out = tmp_path / "diffusion"
+    proc = run(sys.executable, "-m", "lerobot_cyclemanip.column_cache", "--policy.type=diffusion",
+               "--policy.down_dims=[16,32]", "--policy.n_obs_steps=2", "--policy.horizon=8",
+               "--policy.n_action_steps=4", "--policy.push_to_hub=false", "--policy.device=cpu",
+               f"--dataset.repo_id={REPO}", f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=4",
+               "--steps=3", "--save_freq=3", "--log_freq=1", "--num_workers=0")
+    assert "step:3" in proc.stdout + proc.stderr
+    assert (out / "checkpoints" / "000003" / "pretrained_model" / "model.safetensors").exists()
