@@ -5,7 +5,7 @@ LeRobot 0.6.1 answers a delta query (`observation.state` at t-1 and t, the next 
 deep-copies the dataset's Features: measured on the cpu preset's state-only data, 8.6 ms per sample for stock
 diffusion's queries, most of a training step (benchmarks/loader_bench.py, docs/benchmarks.md). `install()` replaces that one method of
 LeRobot's DatasetReader with a gather from the non-video columns read once into memory (about 4 B per value:
-8 MB for 115k frames of 14 + 16 + 14 values), 0.5 ms per sample, and returns exactly the tensors LeRobot's
+20 MB for 115k frames of 14 + 16 + 14 values), 0.5 ms per sample, and returns exactly the tensors LeRobot's
 path does (dtype, shape, values; tested). Video keys, the per-frame row and everything else stay LeRobot's.
 
 Used by `cyclemanip bench` for every method's training (so that no method pays more for its loader than
@@ -36,7 +36,9 @@ def _columns(reader, key: str) -> torch.Tensor | None:
         cache[key] = None
         one = torch.stack(hf[key][[0]])  # what LeRobot's transform makes of a row
         if one.dtype == torch.float32:  # the float features; anything else stays on LeRobot's path
-            table = hf.data.table if hf._indices is None else hf.data.table.take(hf._indices.column(0))
+            table = hf.data.table.select([key])  # this column only (an episode subset: its rows only)
+            if hf._indices is not None:
+                table = table.take(hf._indices.column(0))
             try:
                 values = torch.tensor(_column_to_numpy(table, key)).reshape(len(table), *one.shape[1:])
             except (pa.ArrowInvalid, pa.ArrowNotImplementedError, ValueError, RuntimeError):
