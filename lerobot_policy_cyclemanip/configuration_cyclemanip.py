@@ -116,7 +116,10 @@ class CycleManipConfig(DiffusionConfig):
     progress_loss_weight: float = 0.1
 
     # ---- the action head ------------------------------------------------------------------------------
-    head: str = "diffusion"  # diffusion (the paper's: LeRobot's FiLM UNet + DDIM) | regression (MLP, MSE on the chunk)
+    # diffusion (the paper's: LeRobot's FiLM UNet + DDIM) | regression (MLP, MSE on the chunk). Unset (None): the
+    # preset's head, else diffusion. None rather than "diffusion" as the default so that an explicit
+    # --policy.head=diffusion is not taken for "left at the default" and replaced by a preset's regression head.
+    head: str | None = None
     regression_hidden: int = 512  # width of the regression head's two hidden layers
     relative_actions: bool = False  # predict a[t+k] - q[t] (q = recent_key now), z-scored per (k, joint)
     temporal_ensemble_coeff: float | None = None  # ACT's m: predict every step, average overlapping chunks
@@ -158,6 +161,8 @@ class CycleManipConfig(DiffusionConfig):
         if self.preset is not None and self.preset_applied != self.preset:
             self._apply_preset()
             self.preset_applied = self.preset
+        if self.head is None:
+            self.head = "diffusion"
         if not self.use_history:
             # The baseline sees a short window: the last `short_window` frames of every input.
             self.n_high_frames, self.high_sampling, self.n_recent = self.short_window, "recent", self.short_window

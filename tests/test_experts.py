@@ -1,5 +1,10 @@
-"""Scripted experts over N = 1..8, validated by the physical evaluator (issue: >= 95% success per N,
-counted == N on >= 99% of >= 200 episodes per task)."""
+"""Scripted experts over N = 1..8, validated by the physical evaluator, on fixed seeds.
+
+The statistics the first issue asked for (>= 95% success per N, counted == N on >= 99% of >= 200 episodes per
+task) are measured by benchmarks/sim_bench.py (docs/benchmarks.md) and benchmarks/rest_bench.py
+(docs/rest_test.md, 48 episodes x 3 noise levels); this test runs 8 episodes per N and task and allows one
+failure per N (two miscounts per task), so that a regression in any expert or in the evaluator fails it
+without the suite replaying 1,600 episodes."""
 
 from collections import defaultdict
 
@@ -9,7 +14,7 @@ from conftest import make
 from gym_cyclemanip.expert import ExpertPlanningError
 from gym_cyclemanip.tasks import TASKS
 
-EPISODES_PER_N = 25
+EPISODES_PER_N = 8
 
 
 @pytest.mark.parametrize("task", sorted(TASKS))
@@ -34,6 +39,6 @@ def test_experts_succeed_and_evaluator_agrees(task):
         success[n] += report.success
         exact += report.counted_cycles == (TASKS[task].fixed_cycles or n)
     for n in range(1, 9):
-        assert success[n] / EPISODES_PER_N >= 0.95, f"N={n}: {success[n]}/{EPISODES_PER_N} expert successes"
-    assert exact / total >= 0.99, f"counted == N in {exact}/{total} episodes"
+        assert success[n] >= EPISODES_PER_N - 1, f"N={n}: {success[n]}/{EPISODES_PER_N} expert successes"
+    assert exact >= total - 2, f"counted == N in {exact}/{total} episodes"
     assert planned / total >= 0.95

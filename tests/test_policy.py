@@ -199,18 +199,12 @@ def test_lerobot_train_with_workers_resume_then_lerobot_eval(dataset, tmp_path):
         "--eval.batch_size=2", "--eval.use_async_envs=true", "--policy.device=cpu", f"--output_dir={ev}")
     info = json.loads((ev / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 2
-    # and with a synchronous vector env (batch 1)
-    ev_sync = tmp_path / "eval_sync"
-    run(BIN / "lerobot-eval", f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
-        "--env.type=cyclemanip", "--env.task=BottleShaking-v0", "--env.obs_type=point_cloud",
-        "--env.image_size=64", "--env.n_points=256", "--env.episode_length=10", "--eval.n_episodes=1",
-        "--eval.batch_size=1", "--eval.use_async_envs=false", "--policy.device=cpu", f"--output_dir={ev_sync}")
-    assert json.loads((ev_sync / "eval_info.json").read_text())["overall"]["n_episodes"] == 1
-    # the same through `cyclemanip eval`: lerobot-eval's flags, plus the cycle metrics it cannot report
+    # the same through `cyclemanip eval` (lerobot-eval's flags, plus the cycle metrics it cannot report), here
+    # with a synchronous vector env of batch 1
     cm = tmp_path / "cm_eval"
     run(BIN / "cyclemanip", "eval", f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
         "--env.task=BottleShaking-v0", "--env.obs_type=point_cloud", "--env.image_size=64", "--env.n_points=256",
-        "--env.episode_length=20", "--eval.n_episodes=3", "--eval.batch_size=2", "--eval.use_async_envs=true",
+        "--env.episode_length=20", "--eval.n_episodes=3", "--eval.batch_size=1", "--eval.use_async_envs=false",
         "--policy.device=cpu", f"--output_dir={cm}")
     metrics = json.loads((cm / "cycle_metrics.json").read_text())
     assert metrics["overall"]["episodes"] == 3 and metrics["seeds"] == [1000, 1001, 1002]

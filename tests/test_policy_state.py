@@ -142,6 +142,18 @@ def test_bad_head_and_ensemble_settings_are_clear_errors():
         CycleManipConfig(ema_decay=1.5)
 
 
+def test_an_explicit_head_beats_the_presets():
+    """The preset fills what was left unset: `--policy.preset=cpu_state --policy.head=diffusion` (the bench's
+    cyclemanip_diffusion) must train the diffusion head, although diffusion is also the head without a preset."""
+    from lerobot_policy_cyclemanip import CycleManipConfig
+
+    assert CycleManipConfig().head == "diffusion"
+    assert CycleManipConfig(preset="cpu_state").head == "regression"
+    explicit = CycleManipConfig(preset="cpu_state", head="diffusion")
+    assert explicit.head == "diffusion" and explicit.relative_actions  # the rest of the preset still applies
+    assert explicit.clip_sample_range != 1.0  # relative chunks get the diffusion head's wider clip
+
+
 def test_lerobot_train_resume_then_lerobot_eval_on_state_observations(dataset, tmp_path):
     out = tmp_path / "train"
     common = [f"--dataset.repo_id={REPO}", f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=8",
