@@ -50,13 +50,20 @@ def run_launch(cmd: list, log: Path, env: dict, timeout_s: float = 900, exit_gra
     env = dict(env, PYTHONFAULTHANDLER="1")
     log.parent.mkdir(parents=True, exist_ok=True)
     start, ended = time.monotonic(), None
+    seen, tail = 0, b""  # what of the log was already searched; the last bytes, for a line split in two reads
     with log.open("w") as out:
         proc = subprocess.Popen([str(c) for c in cmd], stdout=out, stderr=subprocess.STDOUT, env=env,
                                 start_new_session=True)  # its own group: every process can be ended at once
         while proc.poll() is None:
             time.sleep(1)
-            if ended is None and END_OF_TRAINING in log.read_text(errors="replace"):
-                ended = time.monotonic()
+            if ended is None:  # only what the log gained since the last look: a long run's log is large
+                with log.open("rb") as f:
+                    f.seek(seen)
+                    new = f.read()
+                seen += len(new)
+                if END_OF_TRAINING.encode() in tail + new:
+                    ended = time.monotonic()
+                tail = (tail + new)[-len(END_OF_TRAINING):]
             late = ended is not None and time.monotonic() - ended > exit_grace_s
             if not late and time.monotonic() - start <= timeout_s:
                 continue
