@@ -32,8 +32,8 @@ HEADS = ("diffusion", "regression")
 RELATIVE_CLIP = 4.0
 LANGUAGE_TEXTS = ("count", "full")
 
-# The small preset: every entry replaces a field that is still at its paper default (a field given on the
-# command line with another value wins). About 2 M parameters; a training step at batch 32 takes well under
+# The small preset: every entry replaces a field that is still at its paper default and was not named on the
+# command line (`--policy.X=...` wins, even when it gives the paper default back: `_cli_fields`). About 2 M parameters; a training step at batch 32 takes well under
 # a second on 2 CPU cores (docs/policy.md has the measured numbers).
 CPU_PRESET = {
     "down_dims": (64, 128, 256),
@@ -71,6 +71,18 @@ CPU_STATE_PRESET = {
     "optimizer_weight_decay": 1e-4,
 }
 PRESETS = {"cpu": CPU_PRESET, "cpu_state": CPU_STATE_PRESET}
+
+
+def _cli_fields() -> set[str]:
+    """The policy fields named on this process's command line (`--policy.X=...`, as lerobot-train parses them).
+
+    A dataclass cannot tell a value the user gave from its default, so without this `--policy.preset=cpu_state
+    --policy.relative_actions=false` would train relative actions (False is the default the preset replaces).
+    Only the command line is seen: in Python, `CycleManipConfig(preset=..., relative_actions=False)` still gets
+    the preset's value, so build such a config without the preset."""
+    from lerobot.configs.parser import get_cli_overrides
+
+    return {arg[2:].split("=", 1)[0] for arg in get_cli_overrides("policy") or [] if arg.startswith("--")}
 
 
 @PreTrainedConfig.register_subclass("cyclemanip")
@@ -197,8 +209,9 @@ class CycleManipConfig(DiffusionConfig):
         if self.preset not in PRESETS:
             raise ValueError(f"unknown preset {self.preset!r}; choose one of {sorted(PRESETS)} (or leave it unset)")
         defaults = {f.name: f.default for f in fields(CycleManipConfig) if f.default is not MISSING}
+        given = _cli_fields()
         for name, value in PRESETS[self.preset].items():
-            if getattr(self, name) == defaults[name]:
+            if name not in given and getattr(self, name) == defaults[name]:
                 setattr(self, name, value)
 
     # ---- LeRobot's contract ----------------------------------------------------------------------------

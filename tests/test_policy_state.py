@@ -158,11 +158,13 @@ def test_lerobot_train_resume_then_lerobot_eval_on_state_observations(dataset, t
     out = tmp_path / "train"
     common = [f"--dataset.repo_id={REPO}", f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=8",
               "--log_freq=1", "--num_workers=0"]
-    first = run(BIN / "lerobot-train", *TINY, *common, "--steps=3", "--save_freq=3")
+    # --policy.history_patch=5 gives the paper default back: a flag on the command line beats the preset (10)
+    first = run(BIN / "lerobot-train", *TINY, *common, "--steps=3", "--save_freq=3", "--policy.history_patch=5")
     assert "regression_loss:" in first.stdout + first.stderr
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
     cfg = json.loads((ckpt / "config.json").read_text())
     assert cfg["head"] == "regression" and cfg["preset_applied"] == "cpu_state"
+    assert cfg["history_patch"] == 5 and cfg["history_dropout"] == 0.0  # named: kept; unnamed: the preset's
     assert cfg["normalization_mapping"]["ACTION"] == "IDENTITY"
     resumed = run(BIN / "lerobot-train", f"--config_path={ckpt / 'train_config.json'}", "--resume=true",
                   "--steps=6", "--save_freq=3", "--num_workers=0")
