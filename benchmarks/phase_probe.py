@@ -52,16 +52,18 @@ def expert_episodes(task: str, episodes: int, seed: int) -> list:
         env.close()
 
 
-def load_policy(ckpt: Path):
+def load_policy(ckpt: Path, fresh_chunks: bool = True):
+    """Policy and processors of a checkpoint; `fresh_chunks`: a new chunk at every frame, its first action taken
+    (what the policy thinks now, unsmoothed), else executed as trained (ensemble, chunk queue)."""
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.policies.factory import get_policy_class, make_pre_post_processors
     from lerobot.utils.import_utils import register_third_party_plugins
 
     register_third_party_plugins()
     cfg = PreTrainedConfig.from_pretrained(ckpt)
-    # A fresh chunk at every frame, its first action taken: what the policy thinks now, unsmoothed.
-    cfg.temporal_ensemble_coeff = None
-    cfg.n_action_steps = 1
+    if fresh_chunks:
+        cfg.temporal_ensemble_coeff = None
+        cfg.n_action_steps = 1
     policy = get_policy_class(cfg.type).from_pretrained(ckpt, config=cfg)
     policy.eval()
     pre, post = make_pre_post_processors(cfg, pretrained_path=str(ckpt),
@@ -104,22 +106,38 @@ def direction(policy_motion: np.ndarray, expert_motion: np.ndarray) -> float:
     return float(np.mean((a * b).sum(1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1) + 1e-12)))
 
 
-def probe(bench: Path, task: str, methods: list[str], episodes: list) -> dict:
+FIRST_FRAMES = 8  # frames of the start reported one by one
+
+
+def checkpoint(bench: Path, task: str, method: str) -> Path:
+    ckpt = bench / "train" / task / method / "checkpoints" / "last" / "pretrained_model"
+    if not (ckpt / "config.json").exists():
+        raise FileNotFoundError(f"no trained {method} for {task} in {bench}: {ckpt} does not exist; train it "
+                                f"with `cyclemanip bench --tasks {task} --methods {method} --out {bench}`")
+    return ckpt
+
+
+def probe(bench: Path, task: str, methods: list[str], episodes: list) -> tuple[dict, dict]:
+    """Per method and phase, the means described above; and the commanded motion (mean over the arm joints and
+    episodes) of each policy and of the expert at each of the first FIRST_FRAMES frames and at the last one."""
     from lerobot_cyclemanip.recording import ARM_JOINTS
 
+    def first_and_last(motion):
+        return np.r_[motion[:FIRST_FRAMES], motion[-1]]
+
     rows = {}
+    first = {"expert": np.mean([first_and_last(np.abs(ep.frames["action"] - ep.frames["observation.state"])
+                                               [:, ARM_JOINTS].mean(1)) for ep in episodes], 0).tolist()}
     for method in methods:
-        ckpt = bench / "train" / task / method / "checkpoints" / "last" / "pretrained_model"
-        if not (ckpt / "config.json").exists():
-            raise FileNotFoundError(f"no trained {method} for {task} in {bench}: {ckpt} does not exist; train it "
-                                    f"with `cyclemanip bench --tasks {task} --methods {method} --out {bench}`")
-        policy, pre, post = load_policy(ckpt)
+        policy, pre, post = load_policy(checkpoint(bench, task, method))
         sums = {p: {"policy_vs_expert": [], "policy_motion": [], "expert_motion": [], "direction": []}
                 for p in ("start", "cycles", "end")}
+        starts = []
         for ep in episodes:
             pred = shadow(policy, pre, post, ep)[:, ARM_JOINTS]
             expert = ep.frames["action"][:, ARM_JOINTS]
             joints = ep.frames["observation.state"][:, ARM_JOINTS]
+            starts.append(first_and_last(np.abs(pred - joints).mean(1)))
             for name, sl in phases(ep).items():
                 sums[name]["policy_vs_expert"].append(np.abs(pred[sl] - expert[sl]).mean())
                 sums[name]["policy_motion"].append(np.abs(pred[sl] - joints[sl]).mean())
@@ -127,33 +145,11 @@ def probe(bench: Path, task: str, methods: list[str], episodes: list) -> dict:
                 sums[name]["direction"].append(direction(pred[sl] - joints[sl], expert[sl] - joints[sl]))
         rows[method] = {p: {k: float(np.nanmean(v)) if not np.isnan(v).all() else None for k, v in d.items()}
                         for p, d in sums.items()}
+        first[method] = np.mean(starts, 0).tolist()
         print(f"[probe] {task} {method}: " + ", ".join(
             f"{p} {r['policy_vs_expert']:.4f} (motion {r['policy_motion']:.4f} vs {r['expert_motion']:.4f})"
             for p, r in rows[method].items()), flush=True)
-    return rows
-
-
-def first_frames(bench: Path, task: str, methods: list[str], episodes: list, frames: int = 8) -> dict:
-    """Commanded motion |action - joint position| (mean over the arm joints and episodes) of each policy and of
-    the expert at each of the first `frames` frames, and at the last (still) frame."""
-    from lerobot_cyclemanip.recording import ARM_JOINTS
-
-    rows = {"expert": None}
-    per_episode = {m: [] for m in methods}
-    expert = []
-    for method in methods:
-        policy, pre, post = load_policy(bench / "train" / task / method / "checkpoints" / "last" / "pretrained_model")
-        for ep in episodes:
-            joints = ep.frames["observation.state"][:, ARM_JOINTS]
-            motion = np.abs(shadow(policy, pre, post, ep)[:, ARM_JOINTS] - joints).mean(1)
-            per_episode[method].append(np.r_[motion[:frames], motion[-1]])
-            if method == methods[0]:
-                e = np.abs(ep.frames["action"][:, ARM_JOINTS] - joints).mean(1)
-                expert.append(np.r_[e[:frames], e[-1]])
-    rows["expert"] = np.mean(expert, 0).tolist()
-    for m in methods:
-        rows[m] = np.mean(per_episode[m], 0).tolist()
-    return rows
+    return rows, first
 
 
 def handover(bench: Path, task: str, method: str, ks: list[int], episodes: int, seed: int) -> dict:
@@ -162,20 +158,12 @@ def handover(bench: Path, task: str, method: str, ks: list[int], episodes: int, 
     import torch
 
     import gym_cyclemanip
-    from lerobot.configs.policies import PreTrainedConfig
-    from lerobot.policies.factory import get_policy_class, make_pre_post_processors
-
     from lerobot_cyclemanip.bench import OUTCOMES, outcome
 
-    ckpt = bench / "train" / task / method / "checkpoints" / "last" / "pretrained_model"
-    cfg = PreTrainedConfig.from_pretrained(ckpt)  # executed as trained (ensemble, chunk queue)
-    policy = get_policy_class(cfg.type).from_pretrained(ckpt, config=cfg)
-    policy.eval()
-    pre, post = make_pre_post_processors(cfg, pretrained_path=str(ckpt),
-                                         preprocessor_overrides={"device_processor": {"device": "cpu"}})
+    policy, pre, post = load_policy(checkpoint(bench, task, method), fresh_chunks=False)
     keys = {"observation.state": "agent_pos", "observation.ee_pose": "ee_pose",
             "observation.environment_state": "environment_state"}
-    keys = {k: v for k, v in keys.items() if k in cfg.input_features}
+    keys = {k: v for k, v in keys.items() if k in policy.config.input_features}
     env = gym.make(gym_cyclemanip.gym_id(task), obs_type="state")
     base, limit = env.unwrapped, env.spec.max_episode_steps
     rows = {}
@@ -267,8 +255,7 @@ def main() -> None:
                "handover_seed": args.handover_seed}
     for task in args.tasks.split(","):
         eps = expert_episodes(task, args.episodes, args.seed)
-        results["tasks"][task] = probe(args.bench, task, methods, eps)
-        results["first_frames"][task] = first_frames(args.bench, task, methods, eps)
+        results["tasks"][task], results["first_frames"][task] = probe(args.bench, task, methods, eps)
         if ks:
             results["handover"][task] = {
                 m: handover(args.bench, task, m, ks, args.handover_episodes, args.handover_seed)

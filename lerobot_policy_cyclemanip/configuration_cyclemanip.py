@@ -33,8 +33,8 @@ RELATIVE_CLIP = 4.0
 LANGUAGE_TEXTS = ("count", "full")
 
 # The small preset: every entry replaces a field that is still at its paper default and was not named on the
-# command line (`--policy.X=...` wins, even when it gives the paper default back: `_cli_fields`). About 2 M parameters; a training step at batch 32 takes well under
-# a second on 2 CPU cores (docs/policy.md has the measured numbers).
+# command line (`--policy.X=...` wins, even when it gives the paper default back: `_cli_fields`). About 2 M
+# parameters; a training step at batch 32 takes well under a second on 2 CPU cores (docs/policy.md).
 CPU_PRESET = {
     "down_dims": (64, 128, 256),
     "diffusion_step_embed_dim": 32,
