@@ -9,9 +9,20 @@ from __future__ import annotations
 
 import os
 import select
+import sys
 import threading
 import time
 import tty
+
+
+# The SDKs poll the serial port in a busy Python loop that holds the GIL, and this device answers from a
+# thread of the same interpreter: with Python's default 5 ms switch interval, the few hand-offs a reply
+# needs can outlast the Dynamixel SDK's 34 ms packet timeout on a loaded machine ("There is no status
+# packet!"). While any simulated device runs, the interpreter switches threads every 0.2 ms instead.
+SWITCH_INTERVAL_S = 0.0002
+_running = 0
+_saved_interval = sys.getswitchinterval()
+_lock = threading.Lock()
 
 
 class PtyDevice:
@@ -31,12 +42,23 @@ class PtyDevice:
         """Advance the device's state by dt seconds (default: nothing moves by itself)."""
 
     def start(self):
+        global _running, _saved_interval
+        with _lock:
+            if _running == 0:
+                _saved_interval = sys.getswitchinterval()
+                sys.setswitchinterval(min(_saved_interval, SWITCH_INTERVAL_S))
+            _running += 1
         self._thread.start()
         return self
 
     def stop(self) -> None:
+        global _running
         self._stop.set()
         self._thread.join(timeout=2)
+        with _lock:
+            _running -= 1
+            if _running == 0:
+                sys.setswitchinterval(_saved_interval)
         os.close(self._master)
         os.close(self._slave)
 

@@ -20,6 +20,7 @@ from lerobot_cyclemanip.robots.piper_common import JOINTS, motor_names, require_
 from lerobot_cyclemanip.teleoperators.config_gello import GelloArmSettings
 
 logger = logging.getLogger(__name__)
+BUS_RETRIES = 2  # extra tries of a register read or write before it is an error (each waits ~34 ms)
 
 
 class GelloArm:
@@ -38,7 +39,20 @@ class GelloArm:
         require_sdk("dynamixel_sdk", "gello", "The Gello leader arm")
         from lerobot.motors.dynamixel import DynamixelMotorsBus
 
-        return DynamixelMotorsBus(port=self.s.port, motors=self.motors, calibration=self.calibration or None)
+        class RetryingDynamixelBus(DynamixelMotorsBus):
+            """Every register read and write is retried (LeRobot retries only some of its own): a status packet
+            lost on the half-duplex bus, or answered a little late, must not end a calibration or a recording."""
+
+            def _read(self, *args, num_retry: int = 0, **kwargs):
+                return super()._read(*args, num_retry=max(num_retry, BUS_RETRIES), **kwargs)
+
+            def _write(self, *args, num_retry: int = 0, **kwargs):
+                return super()._write(*args, num_retry=max(num_retry, BUS_RETRIES), **kwargs)
+
+            def _sync_read(self, *args, num_retry: int = 0, **kwargs):
+                return super()._sync_read(*args, num_retry=max(num_retry, BUS_RETRIES), **kwargs)
+
+        return RetryingDynamixelBus(port=self.s.port, motors=self.motors, calibration=self.calibration or None)
 
     @property
     def is_connected(self) -> bool:
