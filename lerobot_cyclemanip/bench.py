@@ -119,7 +119,8 @@ PRESETS = {
     # 92-94% (docs/results.md); samples were the largest lever in every run. Per step at batch 64 on one core
     # (two trainings at a time): cyclemanip 0.07 s, the short window 0.03 s; stock ACT 0.13-0.20 s and
     # diffusion 0.15-0.22 s with the column cache (0.31-0.49 s and 0.67-1.15 s without; benchmarks/loader_bench.py,
-    # two runs), 0.21 and 0.20 s in the bench of 2026-12-18, and 0.4 s later in that run on the same slowed host.
+    # two runs), 0.21 and 0.20 s in the bench of 2026-12-18 (0.4-0.5 s whenever a job in another session shared
+    # the machine: the kernel gives each session's autogroup an equal CPU share; docs/results.md).
     # That is about 2 h for the cyclemanip family on two tasks and 3.5-4.5 h more for the stock
     # policies and the diffusion head: over the 2.5 h this preset was first sized for (14,000 steps: 73-81%).
     "cpu": Preset(demos=480, steps=28_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=7000,
