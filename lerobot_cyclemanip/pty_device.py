@@ -15,8 +15,8 @@ import time
 import tty
 
 
-# The SDKs poll the serial port in a busy Python loop that holds the GIL, and this device answers from a
-# thread of the same interpreter: with Python's default 5 ms switch interval, the few hand-offs a reply
+# dynamixel-sdk waits for a reply in a busy Python loop that holds the GIL, and this device answers from a
+# thread of the same interpreter when a test runs both in one process: with Python's default 5 ms switch interval, the few hand-offs a reply
 # needs can outlast the Dynamixel SDK's 34 ms packet timeout on a loaded machine ("There is no status
 # packet!"). While any simulated device runs, the interpreter switches threads every 0.2 ms instead.
 SWITCH_INTERVAL_S = 0.0002
