@@ -68,9 +68,13 @@ class EpisodeWriter:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         # Streaming encoding feeds frames to the AV1 encoder as they come instead of writing PNGs first.
+        # Its queue is unbounded (0): LeRobot drops a frame when a bounded queue stays full for 0.1 s, which
+        # a loaded machine hits (CI did, under 2 workers on 2 cores), and a dropped frame desynchronizes the
+        # video from its rows. Our producer replays an episode already in memory, not a live camera, so
+        # waiting costs at most one more copy of one episode's images.
         self._ds = LeRobotDataset.create(repo_id=self.repo_id, fps=FPS, features=self.features, root=self.root,
                                          robot_type=ROBOT_TYPE, use_videos=self.vision,
-                                         streaming_encoding=self.vision)
+                                         streaming_encoding=self.vision, encoder_queue_maxsize=0)
         return self
 
     def add(self, episode) -> None:

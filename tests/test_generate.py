@@ -60,6 +60,15 @@ def test_dataset_layout_labels_and_card(dataset):
     info = json.loads((root / "meta" / "info.json").read_text())
     assert info["codebase_version"] == "v3.0"
     assert info["features"]["observation.images.head"]["dtype"] == "video"
+    # every row has its video frame: a frame dropped by the encoder queue would shift the rest (it once did)
+    import av
+
+    videos = sorted((root / "videos" / "observation.images.head").rglob("*.mp4"))
+    decoded = 0
+    for video in videos:
+        with av.open(str(video)) as container:
+            decoded += sum(1 for _ in container.decode(video=0))
+    assert decoded == info["total_frames"], (decoded, info["total_frames"])
     record = json.loads((root / "meta" / "cyclemanip.json").read_text())
     assert [e["target_cycles"] for e in record["episodes"]] == [1, 2, 3, 4]
     for ep, meta in enumerate(record["episodes"]):
