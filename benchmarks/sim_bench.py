@@ -167,8 +167,15 @@ def write_report(results: dict, command: str) -> None:
     lines = ["# Benchmarks: simulation, evaluator, datasets", "",
              f"Produced by `{command}` on {m['date']} ({m['cpus']} CPUs, {m['platform']}, "
              f"Python {m['python']}, mujoco {m['mujoco']}). Numbers vary by about +-30% between runs on "
-             "these shared 2-core machines; they are measured, not asserted by any test.", "",
-             "## Simulation speed (expert episodes, one process)", "",
+             "these shared 2-core machines; they are measured, not asserted by any test.", ""]
+    # Notes are written into benchmarks.json by hand (what a number means, how it was checked) and carried
+    # over by every rerun, so that regenerating this page never drops them.
+    for note in results.get("notes", []):
+        lines += [note, ""]
+    if "speed_measured" in results:
+        sm = results["speed_measured"]
+        lines += [f"The simulation rows were measured again by `{sm['command']}` on {sm['date']}.", ""]
+    lines += ["## Simulation speed (expert episodes, one process)", "",
              "| task | control steps/s, no rendering (target >= 1000) | with 224x224 RGB-D + 1024-point cloud (target >= 150) |",
              "|---|---|---|"]
     for task, s in results["speed"].items():
@@ -285,10 +292,25 @@ def main() -> None:
     p.add_argument("--generate-task", default="bottle_shaking")
     p.add_argument("--agreement-episodes", type=int, help="expert episodes per task for the evaluator check "
                    "(default 800; 40 with --quick)")
+    p.add_argument("--speed-only", action="store_true", help="measure only the simulation speed again (on a "
+                   "quiet machine) and keep the other results of docs/benchmarks.json")
     args = p.parse_args()
     speed_eps, agree_eps, gen_eps = (8, 40, 10) if args.quick else (32, 800, 100)
     agree_eps = args.agreement_episodes or agree_eps
     import mujoco
+
+    previous = json.loads((DOCS / "benchmarks.json").read_text()) if (DOCS / "benchmarks.json").exists() else {}
+    if args.speed_only:
+        if "agreement" not in previous:
+            raise SystemExit("--speed-only updates an existing docs/benchmarks.json; run without it first")
+        for task in sorted(TASKS):
+            previous["speed"][task] = speed(task, speed_eps)
+            print(task, previous["speed"][task], flush=True)
+        previous["speed_measured"] = {"date": time.strftime("%Y-%m-%d"), "command": "python benchmarks/sim_bench.py "
+                                      "--speed-only" + (" --quick" if args.quick else "")}
+        write_report(previous, previous.get("command", "python benchmarks/sim_bench.py"))
+        print(f"wrote {DOCS / 'benchmarks.md'}")
+        return
 
     results = {"machine": {"date": time.strftime("%Y-%m-%d"), "cpus": os.cpu_count(),
                            "platform": platform.platform(), "python": platform.python_version(),
@@ -303,6 +325,9 @@ def main() -> None:
     print(results["generation"], flush=True)
     command = "python benchmarks/sim_bench.py" + (" --quick" if args.quick else "") + (
         f" --agreement-episodes {args.agreement_episodes}" if args.agreement_episodes else "")
+    results["command"] = command
+    if previous.get("notes"):
+        results["notes"] = previous["notes"]
     write_report(results, command)
     write_task_page(results)
     print(f"wrote {DOCS / 'benchmarks.md'} and {DOCS / 'tasks.md'}")

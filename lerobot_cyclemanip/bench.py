@@ -97,6 +97,19 @@ _ACT_COMMON = ["--policy.chunk_size=8", "--policy.n_action_steps=6", "--policy.p
 _ACT_ENSEMBLED = ["--policy.chunk_size=8", "--policy.n_action_steps=1", "--policy.temporal_ensemble_coeff=0.01",
                   "--policy.pretrained_backbone_weights=null"]
 
+
+
+def _act_cosine_schedule(steps: int, lr: float = 3e-4) -> list[str]:
+    """LeRobot's ACT preset keeps a constant learning rate and has no scheduler; at the cpu preset its
+    checkpoints swung between 10% and 31% while the loss fell (docs/results.md). These trainer flags give
+    both ACTs (stock and act_cyclemanip, so the pair stays fair) the schedule cyclemanip trains with: 500
+    warm-up steps, then a cosine decay from `lr` to 1e-7 at the last step. ACT's own AdamW settings stay."""
+    return ["--use_policy_training_preset=false", "--optimizer.type=adamw", f"--optimizer.lr={lr}",
+            "--optimizer.weight_decay=1e-4", "--optimizer.grad_clip_norm=10",
+            "--scheduler.type=cosine_decay_with_warmup", f"--scheduler.num_warmup_steps={min(500, steps // 10)}",
+            f"--scheduler.num_decay_steps={steps}", f"--scheduler.peak_lr={lr}", "--scheduler.decay_lr=1e-7"]
+
+
 PRESETS = {
     # The cpu preset's pipeline in minutes (state-only noisy data, parallel trainings), at toy sizes; it
     # checks the pipeline and asserts nothing about success.
@@ -108,7 +121,8 @@ PRESETS = {
                                 "--policy.history_d_model=16", "--policy.history_ff=32", "--policy.down_dims=[32,64]"],
                     diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64]"],
                     act=[*_ACT_ENSEMBLED, "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
-                         "--policy.n_encoder_layers=1", "--policy.n_vae_encoder_layers=1", "--policy.latent_dim=8"]),
+                         "--policy.n_encoder_layers=1", "--policy.n_vae_encoder_layers=1", "--policy.latent_dim=8",
+                         *_act_cosine_schedule(4)]),
     # Issue 11 (notes/learning-in-sim.md): state-only data (object state, no rendering), half of it
     # noise-injected, the `cpu_state` cyclemanip (regression head, relative actions, temporal ensembling, EMA);
     # every method the same data, steps and batch; two trainings at a time on one thread each. Sizes: the
@@ -132,8 +146,7 @@ PRESETS = {
                              "--policy.diffusion_step_embed_dim=32"],
                   act=[*_ACT_ENSEMBLED, "--policy.dim_model=128", "--policy.n_heads=4",
                        "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2", "--policy.n_decoder_layers=1",
-                       "--policy.n_vae_encoder_layers=2", "--policy.optimizer_lr=3e-4",
-                       "--policy.optimizer_lr_backbone=3e-4"]),
+                       "--policy.n_vae_encoder_layers=2", *_act_cosine_schedule(28_000)]),
     # The issue-5 preset (64 px images and 512-point clouds, 800 steps at batch 16): kept so that its run can be
     # reproduced; nothing learned the task at that budget (docs/results_vision_cpu.md).
     "cpu_vision": Preset(demos=64, steps=800, batch_size=16, eval_episodes=24, image_size=64, n_points=512,
