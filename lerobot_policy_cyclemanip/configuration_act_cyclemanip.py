@@ -13,6 +13,7 @@ images if any; its CVAE, chunking and temporal ensembling are LeRobot's, with Le
     lerobot-train --policy.type=act_cyclemanip --dataset.repo_id=ORG/NAME --dataset.root=DIR ...
     lerobot-train --policy.type=act_cyclemanip --policy.use_progress_head=false ...
     lerobot-train --policy.type=act_cyclemanip --policy.relative_actions=true ...   # chunks relative to q[t]
+    lerobot-train --policy.type=act_cyclemanip --policy.ema_decay=0.999 ...         # act with a weight average
 
 With `relative_actions` ACT predicts a[t+k] - q[t] (q = the current joints, `observation.state`), z-scored per
 (chunk offset k, joint) from the training set, as the `cyclemanip` policy's cpu_state preset does; the CPU
@@ -55,6 +56,9 @@ class ACTCycleManipConfig(ACTConfig):
     # Predict the chunk relative to the current joints (see the module docstring); LeRobot's normaliser then
     # passes actions through and the policy scales them itself.
     relative_actions: bool = False
+    # Keep an exponential moving average of the weights and act with it in eval mode (weight_average.py);
+    # None: ACT's weights as trained, as LeRobot's ACT.
+    ema_decay: float | None = None
 
     # The training dataset, recorded by the policy when LeRobot builds it with the dataset's metadata
     # (lerobot-train gives the metadata to the policy but not to the processor factory, which reads it here).
@@ -73,6 +77,8 @@ class ACTCycleManipConfig(ACTConfig):
             raise ValueError(f"language_encoder={self.language_encoder!r}: choose one of {LANGUAGE_ENCODERS}")
         if self.language_text not in LANGUAGE_TEXTS:
             raise ValueError(f"language_text={self.language_text!r}: choose one of {LANGUAGE_TEXTS}")
+        if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in (0, 1) or None, got {self.ema_decay}")
         for name in ("max_history", "history_patch", "progress_bins"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")

@@ -18,6 +18,9 @@ with `n_recent=0` and no sparse key) attaches, with the action chunk and the pro
 With `relative_actions`, ACT's targets become (a[t+k] - q[t] - mean[k]) / std[k] (the statistics of the
 training set, saved with the policy); `predict_action_chunk` turns its output back into absolute joint targets,
 so LeRobot's temporal ensembling and the action queue work on absolute actions as before.
+
+With `ema_decay`, a moving average of the weights (weight_average.py) acts in eval mode, as the `cyclemanip`
+policy's does; training updates the live weights as ACT does.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from lerobot_policy_cyclemanip.distributed import mean_over_processes
 from lerobot_policy_cyclemanip.encoders import DenseHistoryEncoder, pose_differences_recent_first
 from lerobot_policy_cyclemanip.history_store import pose_difference_std, relative_action_stats
 from lerobot_policy_cyclemanip.processor_cyclemanip import PROGRESS_LABEL, pad_key
+from lerobot_policy_cyclemanip.weight_average import WeightAverage
 
 
 class ACTCycleManipPolicy(ACTPolicy):
@@ -80,6 +84,14 @@ class ACTCycleManipPolicy(ACTPolicy):
         self.model.encoder.register_forward_pre_hook(self._append_history_token, with_kwargs=True)
         self.model.encoder.register_forward_hook(self._keep_history_output)
         self.model.decoder.register_forward_pre_hook(self._extend_encoder_positions, with_kwargs=True)
+        # built last: it averages every trainable parameter above
+        self.weight_average = WeightAverage(self, c.ema_decay) if c.ema_decay is not None else None
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if getattr(self, "weight_average", None) is not None:  # nn.Module.__init__ calls train() before it exists
+            self.weight_average.use_average(not mode)
+        return self
 
     def _set_history_scale(self, dataset_stats, dataset_meta) -> None:
         """LeRobot's normaliser has already scaled the poses by their global statistics (ACT's STATE mode), so
@@ -167,6 +179,8 @@ class ACTCycleManipPolicy(ACTPolicy):
             raise KeyError("this batch has no per-sample history: act_cyclemanip trains on batches from its own "
                            "preprocessor (make_act_cyclemanip_pre_post_processors with the dataset's metadata), "
                            "which lerobot-train builds for --policy.type=act_cyclemanip")
+        if self.training and self.weight_average is not None:
+            self.weight_average.update()  # follows the weights of the previous optimizer step
         self._history_inputs = (batch[c.history_key], batch[pad_key(c.history_key)])
         self._tasks = batch.get("task")
         if c.relative_actions:  # raw actions (the normaliser passes them), relative and z-scored per offset

@@ -54,6 +54,7 @@ from lerobot_policy_cyclemanip.encoders import (
 )
 from lerobot_policy_cyclemanip.history_store import pose_difference_std, relative_action_stats
 from lerobot_policy_cyclemanip.processor_cyclemanip import PROGRESS_LABEL, pad_key
+from lerobot_policy_cyclemanip.weight_average import warmed_decay
 
 
 class CycleManipModel(nn.Module):
@@ -292,10 +293,7 @@ class CycleManipPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def _update_ema(self) -> None:
-        # The warm-up keeps the average from being dominated by the random initial weights (decay grows as
-        # (1 + n) / (10 + n) until it reaches ema_decay).
-        n = int(self.ema_updates)
-        decay = min(self.config.ema_decay, (1 + n) / (10 + n))
+        decay = warmed_decay(self.config.ema_decay, int(self.ema_updates))
         for avg, p in zip(self.ema_model.parameters(), self.model.parameters(), strict=True):
             avg.lerp_(p.detach(), 1 - decay)
         for avg, b in zip(self.ema_model.buffers(), self.model.buffers(), strict=True):

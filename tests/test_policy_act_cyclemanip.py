@@ -194,3 +194,37 @@ def test_relative_actions_train_on_offsets_from_the_joints_and_act_in_absolute_t
     with pytest.raises(ValueError, match="observation.state"):
         build(dataset, relative_actions=True, input_features={
             k: v for k, v in policy.config.input_features.items() if k != "observation.state"})
+
+
+def test_weight_average_acts_in_eval_mode_and_travels_with_checkpoints(dataset, tmp_path):
+    from lerobot_policy_cyclemanip.modeling_act_cyclemanip import ACTCycleManipPolicy
+
+    out = tmp_path / "train"
+    run(BIN / "lerobot-train", *TINY_FLAGS, "--policy.ema_decay=0.5", f"--dataset.repo_id={REPO}",
+        f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=8", "--num_workers=0", "--steps=4",
+        "--save_freq=2", "--policy.optimizer_lr=1e-2")
+    from safetensors.torch import load_file
+
+    saved = load_file(out / "checkpoints" / "000004" / "pretrained_model" / "model.safetensors")
+    assert int(saved["weight_average.updates"]) == 4 and not bool(saved["weight_average.swapped_in"])
+    trained, average = saved["history_pos_embed.weight"], saved["weight_average.avg__history_pos_embed__weight"]
+    assert not torch.equal(trained, average)  # the average lags the trained weights
+    # lerobot-eval's loader: eval mode acts with the average, train mode gets the trained weights back
+    policy = ACTCycleManipPolicy.from_pretrained(out / "checkpoints" / "000004" / "pretrained_model")
+    assert not policy.training
+    torch.testing.assert_close(policy.history_pos_embed.weight, average)
+    # saved while acting with the average, it loads the same
+    policy.save_pretrained(tmp_path / "in_eval")
+    again = ACTCycleManipPolicy.from_pretrained(tmp_path / "in_eval")
+    torch.testing.assert_close(again.history_pos_embed.weight, average)
+    again.train()
+    torch.testing.assert_close(again.history_pos_embed.weight, trained)
+    with pytest.raises(RuntimeError, match="eval mode"):
+        policy.weight_average.update()
+    # the resumed run continues the average from the checkpoint's
+    run(BIN / "lerobot-train", f"--config_path={out / 'checkpoints' / '000002' / 'pretrained_model' / 'train_config.json'}",
+        "--resume=true", "--steps=4", "--save_freq=2", "--num_workers=0")
+    resumed = load_file(out / "checkpoints" / "000004" / "pretrained_model" / "model.safetensors")
+    assert int(resumed["weight_average.updates"]) == 4
+    with pytest.raises(ValueError, match="ema_decay"):
+        build(dataset, ema_decay=1.5)
