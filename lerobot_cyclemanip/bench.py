@@ -64,6 +64,8 @@ class Preset:
     cyclemanip: list[str] = field(default_factory=list)  # extra flags per family
     diffusion: list[str] = field(default_factory=list)
     act: list[str] = field(default_factory=list)
+    # act_cyclemanip's own options on top of `act` (ACT's flags stay shared, so the pair sees one schedule)
+    act_cyclemanip: list[str] = field(default_factory=list)
     state_only: bool = False  # datasets without video or point cloud; policies see the object state instead
     noise: float = 0.0  # > 0: part of the demonstrations are noise-injected (cyclemanip generate --noise)
     noise_fraction: float = 1.0  # ...this share of them
@@ -110,6 +112,14 @@ def _act_cosine_schedule(steps: int, lr: float = 3e-4) -> list[str]:
             f"--scheduler.num_decay_steps={steps}", f"--scheduler.peak_lr={lr}", "--scheduler.decay_lr=1e-7"]
 
 
+# act_cyclemanip with a cosine rate alone reached 39.6% on bottle shaking, 22 of its 48 failures never handling
+# the bottle (docs/results.md): a weight average, which the cyclemanip policy's cpu_state preset acts with, smooths
+# the checkpoint-to-checkpoint swings of its grasp. Relative actions, the other cpu_state option, did 0% against
+# 10.4% on bottle shaking at 7,000 steps (docs/results_act_relative_7k.json), so they stay off. Stock ACT has no
+# weight average in LeRobot 0.6.1.
+_ACT_CYCLEMANIP_OPTIONS = ["--policy.ema_decay=0.999"]
+
+
 PRESETS = {
     # The cpu preset's pipeline in minutes (state-only noisy data, parallel trainings), at toy sizes; it
     # checks the pipeline and asserts nothing about success.
@@ -122,7 +132,8 @@ PRESETS = {
                     diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64]"],
                     act=[*_ACT_ENSEMBLED, "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
                          "--policy.n_encoder_layers=1", "--policy.n_vae_encoder_layers=1", "--policy.latent_dim=8",
-                         *_act_cosine_schedule(4)]),
+                         *_act_cosine_schedule(4)],
+                    act_cyclemanip=_ACT_CYCLEMANIP_OPTIONS),
     # Issue 11 (notes/learning-in-sim.md): state-only data (object state, no rendering), half of it
     # noise-injected, the `cpu_state` cyclemanip (regression head, relative actions, temporal ensembling, EMA);
     # every method the same data, steps and batch; two trainings at a time on one thread each. Sizes: the
@@ -146,7 +157,8 @@ PRESETS = {
                              "--policy.diffusion_step_embed_dim=32"],
                   act=[*_ACT_ENSEMBLED, "--policy.dim_model=128", "--policy.n_heads=4",
                        "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2", "--policy.n_decoder_layers=1",
-                       "--policy.n_vae_encoder_layers=2", *_act_cosine_schedule(28_000)]),
+                       "--policy.n_vae_encoder_layers=2", *_act_cosine_schedule(28_000)],
+                  act_cyclemanip=_ACT_CYCLEMANIP_OPTIONS),
     # The issue-5 preset (64 px images and 512-point clouds, 800 steps at batch 16): kept so that its run can be
     # reproduced; nothing learned the task at that budget (docs/results_vision_cpu.md).
     "cpu_vision": Preset(demos=64, steps=800, batch_size=16, eval_episodes=24, image_size=64, n_points=512,
@@ -170,7 +182,7 @@ def method_flags(method: str, preset: Preset) -> list[str]:
     if method == "act":
         return ["--policy.type=act", *preset.act]
     if method == "act_cyclemanip":  # ACT's flags, plus the dense history and the progress head (their defaults)
-        return ["--policy.type=act_cyclemanip", *preset.act]
+        return ["--policy.type=act_cyclemanip", *preset.act, *preset.act_cyclemanip]
     flags = ["--policy.type=cyclemanip", *preset.cyclemanip]
     if method == "cyclemanip_no_progress":
         flags.append("--policy.use_progress_head=false")
