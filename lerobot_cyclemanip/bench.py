@@ -120,6 +120,14 @@ def _act_cosine_schedule(steps: int, lr: float = 3e-4) -> list[str]:
 # 31.2% on bottle shaking (39.6% without it: inside the spread of 48 episodes).
 _ACT_CYCLEMANIP_OPTIONS = ["--policy.ema_decay=0.999"]
 
+# Both ACTs train without ACT's CVAE (its style latent is then zero, as at inference): the expert's demonstrations
+# of one task and count differ only by the injected noise, so the latent has little to explain, and at 7,000 steps
+# of the 28,000-step schedule act_cyclemanip without it handled the bottle in 23 of 48 episodes against 15 with it
+# (29.2% against 16.7% success, docs/results_act_cyclemanip_levers_7k.json). At 28,000 steps on bottle shaking
+# (2026-12-21, docs/results.md): act_cyclemanip 75.0% (31.2% with the CVAE), stock act 0% either way. Shared, so
+# the pair stays fair.
+_ACT_NO_VAE = ["--policy.use_vae=false"]
+
 
 PRESETS = {
     # The cpu preset's pipeline in minutes (state-only noisy data, parallel trainings), at toy sizes; it
@@ -131,9 +139,8 @@ PRESETS = {
                     cyclemanip=["--policy.preset=cpu_state", "--policy.fusion_dim=32", "--policy.regression_hidden=32",
                                 "--policy.history_d_model=16", "--policy.history_ff=32", "--policy.down_dims=[32,64]"],
                     diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64]"],
-                    act=[*_ACT_ENSEMBLED, "--policy.dim_model=32", "--policy.n_heads=2", "--policy.dim_feedforward=64",
-                         "--policy.n_encoder_layers=1", "--policy.n_vae_encoder_layers=1", "--policy.latent_dim=8",
-                         *_act_cosine_schedule(4)],
+                    act=[*_ACT_ENSEMBLED, *_ACT_NO_VAE, "--policy.dim_model=32", "--policy.n_heads=2",
+                         "--policy.dim_feedforward=64", "--policy.n_encoder_layers=1", *_act_cosine_schedule(4)],
                     act_cyclemanip=_ACT_CYCLEMANIP_OPTIONS),
     # Issue 11 (notes/learning-in-sim.md): state-only data (object state, no rendering), half of it
     # noise-injected, the `cpu_state` cyclemanip (regression head, relative actions, temporal ensembling, EMA);
@@ -156,9 +163,9 @@ PRESETS = {
                   cyclemanip=["--policy.preset=cpu_state", "--policy.down_dims=[32,64,128]"],  # UNet: diffusion head only
                   diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64,128]",
                              "--policy.diffusion_step_embed_dim=32"],
-                  act=[*_ACT_ENSEMBLED, "--policy.dim_model=128", "--policy.n_heads=4",
+                  act=[*_ACT_ENSEMBLED, *_ACT_NO_VAE, "--policy.dim_model=128", "--policy.n_heads=4",
                        "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2", "--policy.n_decoder_layers=1",
-                       "--policy.n_vae_encoder_layers=2", *_act_cosine_schedule(28_000)],
+                       *_act_cosine_schedule(28_000)],
                   act_cyclemanip=_ACT_CYCLEMANIP_OPTIONS),
     # The issue-5 preset (64 px images and 512-point clouds, 800 steps at batch 16): kept so that its run can be
     # reproduced; nothing learned the task at that budget (docs/results_vision_cpu.md).
