@@ -124,8 +124,8 @@ _ACT_CYCLEMANIP_OPTIONS = ["--policy.ema_decay=0.999"]
 # of one task and count differ only by the injected noise, so the latent has little to explain, and at 7,000 steps
 # of the 28,000-step schedule act_cyclemanip without it handled the bottle in 23 of 48 episodes against 15 with it
 # (29.2% against 16.7% success, docs/results_act_cyclemanip_levers_7k.json). At 28,000 steps on bottle shaking
-# (2026-12-21, docs/results.md): act_cyclemanip 75.0% (31.2% with the CVAE), stock act 0% either way. Shared, so
-# the pair stays fair.
+# and block hammering (2026-12-21, docs/results.md): act_cyclemanip 75.0% and 66.7% (31.2% and 60.4% with the
+# CVAE), stock act 0% either way. Shared, so the pair stays fair.
 _ACT_NO_VAE = ["--policy.use_vae=false"]
 
 
