@@ -12,6 +12,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from lerobot_cyclemanip.bench import PRESETS, method_flags
+
 BIN = Path(sys.executable).parent
 
 
@@ -132,3 +134,14 @@ def test_only_policies_that_smooth_chunks_get_an_ensemble_coefficient(tmp_path):
     assert not (tmp_path / "bench").exists()
     (tmp_path / "config.json").write_text(json.dumps({"type": "act", "temporal_ensemble_coeff": 0.01}))
     assert trained_ensemble_coeff(tmp_path) == 0.01
+
+
+def test_both_acts_train_with_the_same_flags_and_act_cyclemanip_adds_only_its_own():
+    # The act / act_cyclemanip rows of docs/results.json compare the two on equal terms: ACT's flags (the
+    # cosine schedule, no CVAE) are shared, and act_cyclemanip's options (the weight average) come after them.
+    for name in ("smoke", "cpu"):
+        act, act_cm = method_flags("act", PRESETS[name]), method_flags("act_cyclemanip", PRESETS[name])
+        assert act[0] == "--policy.type=act" and act_cm[0] == "--policy.type=act_cyclemanip"
+        assert act_cm[1:len(act)] == act[1:], name
+        assert "--policy.use_vae=false" in act and "--scheduler.type=cosine_decay_with_warmup" in act
+        assert act_cm[len(act):] == ["--policy.ema_decay=0.999"], name
