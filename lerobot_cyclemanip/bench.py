@@ -116,8 +116,8 @@ def _act_cosine_schedule(steps: int, lr: float = 3e-4) -> list[str]:
 # the bottle (docs/results.md): a weight average, which the cyclemanip policy's cpu_state preset acts with, smooths
 # the checkpoint-to-checkpoint swings of its grasp. Relative actions, the other cpu_state option, did 0% against
 # 10.4% on bottle shaking at 7,000 steps (docs/results_act_relative_7k.json), so they stay off. Stock ACT has no
-# weight average in LeRobot 0.6.1. Measured with it (2026-12-21, docs/results.md): 60.4% on block hammering,
-# 31.2% on bottle shaking (39.6% without it: inside the spread of 48 episodes).
+# weight average in LeRobot 0.6.1. Measured with it, while both ACTs still had their CVAE (2026-12-21,
+# docs/results.md): 60.4% on block hammering, 31.2% on bottle shaking (39.6% without it: inside the spread).
 _ACT_CYCLEMANIP_OPTIONS = ["--policy.ema_decay=0.999"]
 
 # Both ACTs train without ACT's CVAE (its style latent is then zero, as at inference): the expert's demonstrations
