@@ -130,8 +130,9 @@ def test_missing_history_key_and_unlabelled_training_batches_are_clear_errors(da
 def test_lerobot_train_resume_then_lerobot_eval(dataset, tmp_path):
     out = tmp_path / "train"
     common = [f"--dataset.repo_id={REPO}", f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=8",
-              "--log_freq=1", "--num_workers=0"]
-    first = run(BIN / "lerobot-train", *TINY_FLAGS, *common, "--steps=3", "--save_freq=3")
+              "--log_freq=1"]
+    # two DataLoader workers: the history step attaches each sample's history inside them
+    first = run(BIN / "lerobot-train", *TINY_FLAGS, *common, "--steps=3", "--save_freq=3", "--num_workers=2")
     assert "progress_accuracy:" in first.stdout + first.stderr and "l1_loss:" in first.stdout + first.stderr
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
     cfg = json.loads((ckpt / "config.json").read_text())
