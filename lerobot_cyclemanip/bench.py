@@ -17,8 +17,8 @@ cycle reports) on the same seeds, whose commanded counts cover N = 1..8 evenly. 
 
 Resumable: a finished dataset, training or evaluation is reused; a training cut off mid-way resumes from its
 last checkpoint with `--resume=true`. Presets: `smoke` (minutes; checks the pipeline, asserts nothing about
-success), `cpu` (14k steps: about an hour on 2 cores for two tasks and the cyclemanip family, several more
-for stock ACT and diffusion, whose LeRobot loader dominates), `paper` (GPU scale).
+success), `cpu` (state only, 14k steps of a 28k-step cosine: the issue-11 comparison on 2 cores, see
+docs/results.md for what it costs), `paper` (GPU scale).
 """
 
 from __future__ import annotations
@@ -101,15 +101,25 @@ _ACT_ENSEMBLED = ["--policy.chunk_size=8", "--policy.n_action_steps=1", "--polic
 
 
 
-def _act_cosine_schedule(steps: int, lr: float = 3e-4) -> list[str]:
-    """LeRobot's ACT preset keeps a constant learning rate and has no scheduler; at the cpu preset its
-    checkpoints swung between 10% and 31% while the loss fell (docs/results.md). These trainer flags give
-    both ACTs (stock and act_cyclemanip, so the pair stays fair) the schedule cyclemanip trains with: 500
-    warm-up steps, then a cosine decay from `lr` to 1e-7 at the last step. ACT's own AdamW settings stay."""
-    return ["--use_policy_training_preset=false", "--optimizer.type=adamw", f"--optimizer.lr={lr}",
-            "--optimizer.weight_decay=1e-4", "--optimizer.grad_clip_norm=10",
-            "--scheduler.type=cosine_decay_with_warmup", f"--scheduler.num_warmup_steps={min(500, steps // 10)}",
-            f"--scheduler.num_decay_steps={steps}", f"--scheduler.peak_lr={lr}", "--scheduler.decay_lr=1e-7"]
+def _horizon_schedule(horizon: int, lr: float, warmup: int = 500) -> list[str]:
+    """Trainer flags for a warm-up and cosine schedule that reaches zero at step `horizon`, which may lie beyond
+    the run's last step (`--scheduler.type=cosine_horizon`, lerobot_policy_cyclemanip/lr_schedule.py).
+
+    The cpu preset gives every method this schedule with the horizon at twice its steps, so each run stops at
+    half its peak rate: for cyclemanip that is the step-14,000 checkpoint of a 28,000-step cosine, which did
+    89.6% / 87.5% where a 14,000-step cosine annealed to zero did 72.9% / 81.2% (docs/results_cpu_14k.md).
+    LeRobot's ACT preset has a constant rate and no scheduler (its checkpoints swung between 10% and 31% while
+    the loss fell, docs/results.md), stock diffusion's reaches zero at the last step; both keep their own
+    optimizer settings (`_ACT_OPTIMIZER`, `_DIFFUSION_OPTIMIZER`), only the schedule is shared."""
+    return ["--use_policy_training_preset=false", f"--optimizer.lr={lr}", "--scheduler.type=cosine_horizon",
+            f"--scheduler.num_warmup_steps={warmup}", f"--scheduler.horizon_steps={horizon}"]
+
+
+# LeRobot 0.6.1's own optimizer presets (ACTConfig / DiffusionConfig.get_optimizer_preset), spelled out because
+# `--use_policy_training_preset=false` drops them along with the scheduler; ACT's lr is cyclemanip's 3e-4.
+_ACT_OPTIMIZER = ["--optimizer.type=adamw", "--optimizer.weight_decay=1e-4", "--optimizer.grad_clip_norm=10"]
+_DIFFUSION_OPTIMIZER = ["--optimizer.type=adam", "--optimizer.betas=[0.95,0.999]", "--optimizer.eps=1e-8",
+                        "--optimizer.weight_decay=1e-6", "--optimizer.grad_clip_norm=10"]
 
 
 # act_cyclemanip with a cosine rate alone reached 39.6% on bottle shaking, 22 of its 48 failures never handling
@@ -129,6 +139,8 @@ _ACT_CYCLEMANIP_OPTIONS = ["--policy.ema_decay=0.999"]
 _ACT_NO_VAE = ["--policy.use_vae=false"]
 
 
+CPU_STEPS = 14_000
+
 PRESETS = {
     # The cpu preset's pipeline in minutes (state-only noisy data, parallel trainings), at toy sizes; it
     # checks the pipeline and asserts nothing about success.
@@ -137,35 +149,42 @@ PRESETS = {
                     method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
                     ensemble_candidates=[0.01, -1.0], validation_episodes=2, extrapolate_episodes=2,
                     cyclemanip=["--policy.preset=cpu_state", "--policy.fusion_dim=32", "--policy.regression_hidden=32",
-                                "--policy.history_d_model=16", "--policy.history_ff=32", "--policy.down_dims=[32,64]"],
-                    diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64]"],
+                                "--policy.history_d_model=16", "--policy.history_ff=32", "--policy.down_dims=[32,64]",
+                                "--policy.scheduler_warmup_steps=1", "--policy.scheduler_horizon_steps=8"],
+                    diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64]", *_DIFFUSION_OPTIMIZER,
+                               *_horizon_schedule(8, lr=1e-4, warmup=1)],
                     act=[*_ACT_ENSEMBLED, *_ACT_NO_VAE, "--policy.dim_model=32", "--policy.n_heads=2",
-                         "--policy.dim_feedforward=64", "--policy.n_encoder_layers=1", *_act_cosine_schedule(4)],
+                         "--policy.dim_feedforward=64", "--policy.n_encoder_layers=1", *_ACT_OPTIMIZER,
+                         *_horizon_schedule(8, lr=3e-4, warmup=1)],
                     act_cyclemanip=_ACT_CYCLEMANIP_OPTIONS),
     # Issue 11 (notes/learning-in-sim.md): state-only data (object state, no rendering), half of it
     # noise-injected, the `cpu_state` cyclemanip (regression head, relative actions, temporal ensembling, EMA);
     # every method the same data, steps and batch; two trainings at a time on one thread each. Sizes: the
     # diffusion UNets (stock and cyclemanip's diffusion head) have widths 32/64/128, 1.1 M parameters against
     # cyclemanip's 0.77 M (at 64/128/256, 4.2 M, a step cost 0.19 s of update alone); ACT has 128-wide layers
-    # and LeRobot's temporal ensembling, the same smoothing cyclemanip executes with. 28,000 steps: at 7,000
-    # cyclemanip reached 46-52% (docs/results_cpu_7k.md), at 14,000 73-81% (docs/results_cpu_14k.md), at 28,000
-    # 92-94% (docs/results.md); samples were the largest lever in every run. Per step at batch 64 on one core
-    # (two trainings at a time): cyclemanip 0.07 s, the short window 0.03 s; stock ACT 0.13-0.20 s and
-    # diffusion 0.15-0.22 s with the column cache (0.31-0.49 s and 0.67-1.15 s without; benchmarks/loader_bench.py,
-    # two runs), 0.21 and 0.20 s in the bench of 2026-12-18 (0.4-0.5 s whenever a job in another session shared
-    # the machine: the kernel gives each session's autogroup an equal CPU share; docs/results.md).
-    # That is about 2 h for the cyclemanip family on two tasks and 3.5-4.5 h more for the stock
-    # policies and the diffusion head: over the 2.5 h this preset was first sized for (14,000 steps: 73-81%).
-    "cpu": Preset(demos=480, steps=28_000, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=7000,
+    # and LeRobot's temporal ensembling, the same smoothing cyclemanip executes with.
+    # Steps: samples were the largest lever in every run (cyclemanip at 7,000 steps 46-52%, docs/results_cpu_7k.md;
+    # 14,000 steps annealed to zero 73-81%, docs/results_cpu_14k.md; 28,000 steps 92-94%, docs/results.md), but
+    # 28,000 steps for the five methods on two tasks cost about 4.5 h, not the 2.5 h the issue sized this preset
+    # to. The learning rate was the other half of it: step 14,000 of the 28,000-step run, its rate still half
+    # the peak, did 89.6% / 87.5%. So every method trains CPU_STEPS steps of a cosine whose horizon is twice that
+    # (_horizon_schedule). Per step at batch 64 on one core (two trainings at a time): cyclemanip 0.07-0.13 s,
+    # the short window 0.03-0.07 s, stock ACT 0.10-0.20 s and diffusion 0.15-0.36 s with the column cache
+    # (0.31-0.49 s and 0.67-1.15 s without; benchmarks/loader_bench.py); the machine's speed varies from day to
+    # day, and halves whenever a job in another session shares it (the kernel gives each session's autogroup an
+    # equal CPU share; docs/results.md).
+    "cpu": Preset(demos=480, steps=CPU_STEPS, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=3500,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
                   ensemble_candidates=[0.01, -1.0], validation_episodes=16,
-                  cyclemanip=["--policy.preset=cpu_state", "--policy.down_dims=[32,64,128]"],  # UNet: diffusion head only
+                  cyclemanip=["--policy.preset=cpu_state", f"--policy.scheduler_horizon_steps={2 * CPU_STEPS}",
+                              "--policy.down_dims=[32,64,128]"],  # UNet: the diffusion head only
                   diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64,128]",
-                             "--policy.diffusion_step_embed_dim=32"],
+                             "--policy.diffusion_step_embed_dim=32", *_DIFFUSION_OPTIMIZER,
+                             *_horizon_schedule(2 * CPU_STEPS, lr=1e-4)],
                   act=[*_ACT_ENSEMBLED, *_ACT_NO_VAE, "--policy.dim_model=128", "--policy.n_heads=4",
                        "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2", "--policy.n_decoder_layers=1",
-                       *_act_cosine_schedule(28_000)],
+                       *_ACT_OPTIMIZER, *_horizon_schedule(2 * CPU_STEPS, lr=3e-4)],
                   act_cyclemanip=_ACT_CYCLEMANIP_OPTIONS),
     # The issue-5 preset (64 px images and 512-point clouds, 800 steps at batch 16): kept so that its run can be
     # reproduced; nothing learned the task at that budget (docs/results_vision_cpu.md).

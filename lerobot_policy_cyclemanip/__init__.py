@@ -4,6 +4,7 @@ and nothing else, so this module imports the parts that register themselves with
 from lerobot_cyclemanip import lerobot_env, robots, teleoperators  # noqa: F401  register env/robot/teleop
 from lerobot_policy_cyclemanip.configuration_act_cyclemanip import ACTCycleManipConfig  # --policy.type=act_cyclemanip
 from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig  # registers --policy.type
+from lerobot_policy_cyclemanip.lr_schedule import CosineHorizonSchedulerConfig  # --scheduler.type=cosine_horizon
 from lerobot_policy_cyclemanip.modeling_act_cyclemanip import ACTCycleManipPolicy
 from lerobot_policy_cyclemanip.modeling_cyclemanip import CycleManipPolicy
 from lerobot_policy_cyclemanip.processor_cyclemanip import (  # registers the history step for checkpoints
@@ -12,5 +13,6 @@ from lerobot_policy_cyclemanip.processor_cyclemanip import (  # registers the hi
 )
 from lerobot_policy_cyclemanip.processor_act_cyclemanip import make_act_cyclemanip_pre_post_processors
 
-__all__ = ["ACTCycleManipConfig", "ACTCycleManipPolicy", "CycleManipConfig", "CycleManipPolicy", "CycleManipHistoryStep",
+__all__ = ["ACTCycleManipConfig", "ACTCycleManipPolicy", "CosineHorizonSchedulerConfig", "CycleManipConfig",
+           "CycleManipPolicy", "CycleManipHistoryStep",
            "make_act_cyclemanip_pre_post_processors", "make_cyclemanip_pre_post_processors"]

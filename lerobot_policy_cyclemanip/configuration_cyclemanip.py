@@ -24,6 +24,7 @@ from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
 from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
 
 from lerobot_cyclemanip.history_sampling import STRATEGIES
+from lerobot_policy_cyclemanip.lr_schedule import CosineHorizonSchedulerConfig
 
 LANGUAGE_ENCODERS = ("minilm", "clip", "none")
 HEADS = ("diffusion", "regression")
@@ -138,6 +139,10 @@ class CycleManipConfig(DiffusionConfig):
     # with weights exp(-m i) (i = 0 the oldest; m < 0 weights the newest most); needs n_action_steps = 1.
     # None: execute n_action_steps actions of each chunk
     ema_decay: float | None = None  # keep an exponential moving average of the weights and act with it
+    # The learning rate's cosine reaches zero at this step, which may lie beyond the run's last one (the cpu
+    # bench preset stops at half the peak rate: lr_schedule.py). None: LeRobot's diffusion schedule
+    # (`scheduler_name`, zero at the last step).
+    scheduler_horizon_steps: int | None = None
 
     # The training dataset, recorded by the policy when LeRobot builds it with the dataset's metadata:
     # lerobot-train gives the metadata to the policy but not to the processor factory, which reads it here.
@@ -191,6 +196,9 @@ class CycleManipConfig(DiffusionConfig):
         if self.temporal_ensemble_coeff is not None and self.n_action_steps != 1:
             raise ValueError(f"temporal_ensemble_coeff needs n_action_steps=1 (a chunk predicted every step), "
                              f"got n_action_steps={self.n_action_steps}; pass --policy.n_action_steps=1")
+        if self.scheduler_horizon_steps is not None and self.scheduler_horizon_steps <= self.scheduler_warmup_steps:
+            raise ValueError(f"scheduler_horizon_steps ({self.scheduler_horizon_steps}) must exceed "
+                             f"scheduler_warmup_steps ({self.scheduler_warmup_steps})")
         if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
             raise ValueError(f"ema_decay must be in (0, 1) or None, got {self.ema_decay}")
         if self.high_sampling not in STRATEGIES:
@@ -204,6 +212,12 @@ class CycleManipConfig(DiffusionConfig):
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.n_action_steps > self.horizon:
             raise ValueError(f"n_action_steps ({self.n_action_steps}) cannot exceed horizon ({self.horizon})")
+
+    def get_scheduler_preset(self):
+        if self.scheduler_horizon_steps is None:
+            return super().get_scheduler_preset()
+        return CosineHorizonSchedulerConfig(num_warmup_steps=self.scheduler_warmup_steps,
+                                            horizon_steps=self.scheduler_horizon_steps)
 
     def _apply_preset(self) -> None:
         if self.preset not in PRESETS:

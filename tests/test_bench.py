@@ -12,7 +12,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-from lerobot_cyclemanip.bench import PRESETS, method_flags
+import pytest
+
+from lerobot_cyclemanip.bench import METHODS, PRESETS, method_flags
+from lerobot_policy_cyclemanip.lr_schedule import cosine_horizon_factor
 
 BIN = Path(sys.executable).parent
 
@@ -49,6 +52,12 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     cfg = json.loads((out / "train" / "bottle_shaking" / "cyclemanip_diffusion" / "checkpoints" / "000004" /
                       "pretrained_model" / "config.json").read_text())
     assert cfg["high_overhead_key"] == "observation.environment_state" and cfg["head"] == "diffusion"
+    # every method stops at half the horizon of its cosine (1 warm-up step, horizon 8): the optimizer's rate
+    # after 4 steps, as lerobot-train saved it, is the cosine's value there, not the annealed end of the run
+    for method, peak in (("cyclemanip_diffusion", 3e-4), ("act", 3e-4)):
+        state = out / "train" / "bottle_shaking" / method / "checkpoints" / "000004" / "training_state"
+        lr = json.loads((state / "optimizer_param_groups.json").read_text())[0]["lr"]
+        assert lr == pytest.approx(peak * cosine_horizon_factor(4, 1, 8)) and lr > 0.5 * peak, method
     eff = json.loads((out / "efficiency.json").read_text())
     assert set(eff) == {"cyclemanip_diffusion", "act"}
     assert all(e["select_action_ms"] > 0 for e in eff.values())
@@ -143,5 +152,16 @@ def test_both_acts_train_with_the_same_flags_and_act_cyclemanip_adds_only_its_ow
         act, act_cm = method_flags("act", PRESETS[name]), method_flags("act_cyclemanip", PRESETS[name])
         assert act[0] == "--policy.type=act" and act_cm[0] == "--policy.type=act_cyclemanip"
         assert act_cm[1:len(act)] == act[1:], name
-        assert "--policy.use_vae=false" in act and "--scheduler.type=cosine_decay_with_warmup" in act
+        assert "--policy.use_vae=false" in act and "--scheduler.type=cosine_horizon" in act
         assert act_cm[len(act):] == ["--policy.ema_decay=0.999"], name
+
+
+def test_every_cpu_preset_method_trains_half_of_one_cosine_horizon():
+    # the preset's budget: the same steps for every method, each stopping at half its peak rate
+    preset = PRESETS["cpu"]
+    horizon = 2 * preset.steps
+    for method in METHODS:
+        flags = method_flags(method, preset)
+        own = f"--policy.scheduler_horizon_steps={horizon}" in flags  # cyclemanip: its policy preset's schedule
+        trainer = "--scheduler.type=cosine_horizon" in flags and f"--scheduler.horizon_steps={horizon}" in flags
+        assert own != trainer, (method, flags)
