@@ -5,7 +5,7 @@
 A down-stroke is a dip of the hammer head's height above the block's top by >= 3 cm (prominence) that
 ends within 3 cm of the block; each row is (seed, N, counted strikes, down-strokes, the head's lowest
 point above the block's top in mm per down-stroke; negative = pressed into it, i.e. contact).
-Results are in docs/results.md ("What the failures are")."""
+Results are in docs/results_cpu_28k.md ("What the failures are")."""
 import json, sys
 import numpy as np, torch, gymnasium as gym
 from scipy.signal import find_peaks

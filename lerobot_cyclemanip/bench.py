@@ -74,7 +74,7 @@ class Preset:
     # methods run only on some tasks (the diffusion-head row costs a lot at this budget: one task shows it)
     method_tasks: dict[str, list[str]] = field(default_factory=dict)
     # How a policy that smooths overlapping chunks (temporal ensembling: cyclemanip's cpu_state, ACT) executes
-    # them is an inference setting, and its best value is task-dependent (docs/results.md: newest-weighted
+    # them is an inference setting, and its best value is task-dependent (docs/results_cpu_28k.md: newest-weighted
     # strikes hammer deep, averaging shakes smoothly). Each such training tries these coefficients on
     # `validation_episodes` seeds from `validation_seed` (none of them an evaluation or dataset seed) and is
     # evaluated with the best. Empty: evaluate with the trained setting only.
@@ -109,7 +109,7 @@ def _horizon_schedule(horizon: int, lr: float, warmup: int = 500) -> list[str]:
     half its peak rate: for cyclemanip that is the step-14,000 checkpoint of a 28,000-step cosine, which did
     89.6% / 87.5% where a 14,000-step cosine annealed to zero did 72.9% / 81.2% (docs/results_cpu_14k.md).
     LeRobot's ACT preset has a constant rate and no scheduler (its checkpoints swung between 10% and 31% while
-    the loss fell, docs/results.md), stock diffusion's reaches zero at the last step; both keep their own
+    the loss fell, docs/results_cpu_28k.md), stock diffusion's reaches zero at the last step; both keep their own
     optimizer settings (`_ACT_OPTIMIZER`, `_DIFFUSION_OPTIMIZER`), only the schedule is shared."""
     return ["--use_policy_training_preset=false", f"--optimizer.lr={lr}", "--scheduler.type=cosine_horizon",
             f"--scheduler.num_warmup_steps={warmup}", f"--scheduler.horizon_steps={horizon}"]
@@ -123,18 +123,18 @@ _DIFFUSION_OPTIMIZER = ["--optimizer.type=adam", "--optimizer.betas=[0.95,0.999]
 
 
 # act_cyclemanip with a cosine rate alone reached 39.6% on bottle shaking, 22 of its 48 failures never handling
-# the bottle (docs/results.md): a weight average, which the cyclemanip policy's cpu_state preset acts with, smooths
-# the checkpoint-to-checkpoint swings of its grasp. Relative actions, the other cpu_state option, did 0% against
+# the bottle (docs/results_cpu_28k.md): a weight average, which the cyclemanip policy's cpu_state preset acts
+# with, smooths the checkpoint-to-checkpoint swings of its grasp. Relative actions, the other cpu_state option, did 0% against
 # 10.4% on bottle shaking at 7,000 steps (docs/results_act_relative_7k.json), so they stay off. Stock ACT has no
 # weight average in LeRobot 0.6.1. Measured with it, while both ACTs still had their CVAE (2026-12-21,
-# docs/results.md): 60.4% on block hammering, 31.2% on bottle shaking (39.6% without it: inside the spread).
+# docs/results_cpu_28k.md): 60.4% on block hammering, 31.2% on bottle shaking (39.6% without it: inside the spread).
 _ACT_CYCLEMANIP_OPTIONS = ["--policy.ema_decay=0.999"]
 
 # Both ACTs train without ACT's CVAE (its style latent is then zero, as at inference): the expert's demonstrations
 # of one task and count differ only by the injected noise, so the latent has little to explain, and at 7,000 steps
 # of the 28,000-step schedule act_cyclemanip without it handled the bottle in 23 of 48 episodes against 15 with it
 # (29.2% against 16.7% success, docs/results_act_cyclemanip_levers_7k.json). At 28,000 steps on bottle shaking
-# and block hammering (2026-12-21, docs/results.md): act_cyclemanip 75.0% and 66.7% (31.2% and 60.4% with the
+# and block hammering (2026-12-21, docs/results_cpu_28k.md): act_cyclemanip 75.0% and 66.7% (31.2% and 60.4% with the
 # CVAE), stock act 0% either way. Shared, so the pair stays fair.
 _ACT_NO_VAE = ["--policy.use_vae=false"]
 
@@ -164,7 +164,7 @@ PRESETS = {
     # cyclemanip's 0.77 M (at 64/128/256, 4.2 M, a step cost 0.19 s of update alone); ACT has 128-wide layers
     # and LeRobot's temporal ensembling, the same smoothing cyclemanip executes with.
     # Steps: samples were the largest lever in every run (cyclemanip at 7,000 steps 46-52%, docs/results_cpu_7k.md;
-    # 14,000 steps annealed to zero 73-81%, docs/results_cpu_14k.md; 28,000 steps 92-94%, docs/results.md), but
+    # 14,000 steps annealed to zero 73-81%, docs/results_cpu_14k.md; 28,000 steps 92-94%, docs/results_cpu_28k.md), but
     # 28,000 steps for the five methods on two tasks cost about 4.5 h, not the 2.5 h the issue sized this preset
     # to. The learning rate was the other half of it: step 14,000 of the 28,000-step run, its rate still half
     # the peak, did 89.6% / 87.5%. So every method trains CPU_STEPS steps of a cosine whose horizon is twice that
@@ -172,7 +172,7 @@ PRESETS = {
     # the short window 0.03-0.07 s, stock ACT 0.10-0.20 s and diffusion 0.15-0.36 s with the column cache
     # (0.31-0.49 s and 0.67-1.15 s without; benchmarks/loader_bench.py); the machine's speed varies from day to
     # day, and halves whenever a job in another session shares it (the kernel gives each session's autogroup an
-    # equal CPU share; docs/results.md).
+    # equal CPU share; docs/results_cpu_28k.md).
     "cpu": Preset(demos=480, steps=CPU_STEPS, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=3500,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
