@@ -11,6 +11,9 @@ cycle reports) on the same seeds, whose commanded counts cover N = 1..8 evenly. 
     datasets/<task>/                 the LeRobotDatasets
     train/<task>/<method>/           lerobot-train outputs (train.log, checkpoints)
     eval/<task>/<method>/            eval_info.json, cycle_reports.jsonl, cycle_metrics.json, videos/
+    validation/<task>/<method>/      a chunk-smoothing policy's candidate executions on the validation seeds
+    eval_as_trained/<task>/<method>/ the same evaluation under the execution it was trained with, where the
+                                     validation chose another one
     results.md, results.json         Suc (%) and Cyc per task and method (+ episodes, seeds, steps)
     efficiency.md                    params, train step time, peak memory, select_action latency; x diffusion
     plots/*.png                      success by N, counted-vs-commanded confusion, loss curves, progress accuracy
@@ -367,6 +370,21 @@ def evaluate(task: str, method: str, ckpt: Path, out: Path, preset: Preset, devi
     return ev
 
 
+def evaluate_as_trained(task: str, method: str, ckpt: Path, out: Path, preset: Preset, chosen: float | None,
+                        device: str = "cpu") -> Path | None:
+    """The final evaluation again, under the execution the policy was trained with, where the validation chose
+    another: a chosen execution can trade one failure for another (the short window's newest-weighted chunks
+    turn "never stops" into "never grasps"), and the outcome table shows both. None: nothing to add."""
+    trained = trained_ensemble_coeff(ckpt)
+    ev = out / "eval_as_trained" / task / method
+    if trained is None or chosen == trained:
+        shutil.rmtree(ev, ignore_errors=True)  # left by an earlier choice: it no longer describes the row
+        return None
+    _eval_run(task, ckpt, ev, out / "eval_as_trained" / task / f"{method}.log", preset, preset.eval_episodes, 1000,
+              trained, device, f"evaluating {method} on {task} as trained")
+    return ev
+
+
 # ---- reading the results ----------------------------------------------------------------------------------
 def _number(text: str) -> float:
     scale = {"K": 1e3, "M": 1e6, "B": 1e9}.get(text[-1], 1)
@@ -456,6 +474,37 @@ def _obs_description(method: str, preset: Preset) -> str:
         "cyclemanip", "cyclemanip_no_progress", "cyclemanip_diffusion", "act_cyclemanip") else "")
 
 
+def _as_trained(out: Path, task: str, method: str, execution: Path, metrics: dict, outcomes: dict) -> dict | None:
+    """A row's results under its trained execution: the separate evaluation where the validation chose another
+    coefficient, else the row's own numbers (one evaluation). None for a policy that runs chunks open loop."""
+    from lerobot_cyclemanip.evaluate import load_reports
+
+    ev = out / "eval_as_trained" / task / method
+    if (ev / "cycle_metrics.json").exists():
+        metrics = json.loads((ev / "cycle_metrics.json").read_text())
+        outcomes = {k: sum(outcome(r) == k for r in load_reports(ev / "cycle_reports.jsonl")) for k in OUTCOMES}
+        coeff = json.loads((ev / "execution.json").read_text())["temporal_ensemble_coeff"]
+    elif execution.exists() and json.loads(execution.read_text())["temporal_ensemble_coeff"] is not None:
+        coeff = json.loads(execution.read_text())["temporal_ensemble_coeff"]
+    else:
+        return None
+    return {"temporal_ensemble_coeff": coeff, "success_rate": metrics["overall"]["success_rate"],
+            "cycle_deviation": metrics["overall"]["cycle_deviation"],
+            "exact_count_rate": metrics["overall"]["exact_count_rate"], "outcomes": outcomes,
+            "separate_evaluation": (ev / "cycle_metrics.json").exists()}
+
+
+def _executions(row: dict) -> list[tuple[str, dict]]:
+    """The outcome table's rows for one result: (execution label, numbers), the chosen execution first."""
+    coeff = row["temporal_ensemble_coeff"]
+    if coeff is None:
+        return [("open-loop chunks", row)]
+    t = row.get("as_trained")
+    if not t or not t["separate_evaluation"]:
+        return [(f"coeff {coeff:g} (as trained" + (", validation kept it)" if row.get("validation") else ")"), row)]
+    return [(f"coeff {coeff:g} (validation's choice)", row), (f"coeff {t['temporal_ensemble_coeff']:g} (as trained)", t)]
+
+
 def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: str, preset: Preset,
                   efficiency: dict) -> list[dict]:
     rows = []
@@ -471,6 +520,7 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
             outcomes = {k: sum(outcome(r) == k for r in reports) for k in OUTCOMES}
             execution = ev / "execution.json"
             choice = out / "validation" / task / method / "choice.json"
+            as_trained = _as_trained(out, task, method, execution, m, outcomes)
             rows.append({"task": task, "method": method, "success_rate": m["overall"]["success_rate"],
                          "cycle_deviation": m["overall"]["cycle_deviation"],
                          "exact_count_rate": m["overall"]["exact_count_rate"], "episodes": m["overall"]["episodes"],
@@ -481,7 +531,8 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
                          "head": _head(method, preset),
                          "temporal_ensemble_coeff": json.loads(execution.read_text())["temporal_ensemble_coeff"]
                          if execution.exists() else None,
-                         "validation": json.loads(choice.read_text()) if choice.exists() else None})
+                         "validation": json.loads(choice.read_text()) if choice.exists() else None,
+                         "as_trained": as_trained})
     (out / "results.json").write_text(json.dumps(rows, indent=2))
     data = (f"{preset.demos} demonstrations per task (N = 1..8 evenly"
             + (f"; {preset.noise_fraction:.0%} of them noise-injected, sigma {preset.noise} rad" if preset.noise else "")
@@ -514,10 +565,14 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
                      if c["temporal_ensemble_coeff"] in by else "-" for c in v["candidates"]]
             lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(cells)
                          + f" | {r['validation']['chosen']:g} |")
-    lines += ["", "Outcome of every evaluation episode (the object counts as handled once held and lifted 3 cm):", "",
-              "| task | method | " + " | ".join(OUTCOMES) + " |", "|---|---|" + "---|" * len(OUTCOMES)]
+    lines += ["", "Outcome of every evaluation episode (the object counts as handled once held and lifted 3 cm). "
+              "A policy whose validation chose another ensemble coefficient than it was trained with has a second "
+              "row: the same episodes under its trained execution.", "",
+              "| task | method | execution | Suc (%) | Cyc | " + " | ".join(OUTCOMES) + " |",
+              "|---|---|---|---|---|" + "---|" * len(OUTCOMES)]
     for r in rows:
-        lines.append(f"| {r['task']} | {r['method']} | " + " | ".join(str(r["outcomes"][k]) for k in OUTCOMES) + " |")
+        lines += [f"| {r['task']} | {r['method']} | {label} | {e['success_rate']:.1f} | {e['cycle_deviation']:.2f} | "
+                  + " | ".join(str(e["outcomes"][k]) for k in OUTCOMES) + " |" for label, e in _executions(r)]
     (out / "results.md").write_text("\n".join(lines) + "\n")
 
     base = efficiency.get("diffusion")
@@ -722,8 +777,9 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
     def train_and_evaluate(job):
         task, method = job
         ckpt = train(task, method, roots[task], out, preset, device)
-        evaluate(task, method, ckpt, out, preset, device, choose_ensemble_coeff(task, method, ckpt, out, preset,
-                                                                                device))
+        chosen = choose_ensemble_coeff(task, method, ckpt, out, preset, device)
+        evaluate(task, method, ckpt, out, preset, device, chosen)
+        evaluate_as_trained(task, method, ckpt, out, preset, chosen, device)
         return ckpt
 
     # Threads only wait on lerobot-train / cyclemanip eval subprocesses; `parallel` of them run at once, the

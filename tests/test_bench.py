@@ -82,7 +82,20 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
             assert sorted(x["seed"] for x in reps)[:2] == [3000, 3001]
         execution = json.loads((out / "eval" / r["task"] / r["method"] / "execution.json").read_text())
         assert execution == {"temporal_ensemble_coeff": v["chosen"], "episodes": 2, "seed": 1000}
-    assert "ensemble coeff" in (out / "results.md").read_text()
+        # ... and, where that choice is not the trained execution, evaluated again as trained on the same seeds
+        t, again = r["as_trained"], out / "eval_as_trained" / r["task"] / r["method"]
+        assert t["temporal_ensemble_coeff"] == 0.01 and sum(t["outcomes"].values()) == 2
+        assert t["separate_evaluation"] == (v["chosen"] != 0.01) == again.exists()
+        if again.exists():
+            assert json.loads((again / "execution.json").read_text()) == {
+                "temporal_ensemble_coeff": 0.01, "episodes": 2, "seed": 1000}
+            assert sorted(json.loads(line)["seed"] for line in
+                          (again / "cycle_reports.jsonl").read_text().splitlines()) == [1000, 1001]
+        else:
+            assert t["success_rate"] == r["success_rate"] and t["outcomes"] == r["outcomes"]
+    text = (out / "results.md").read_text()
+    assert "ensemble coeff" in text and "| execution | Suc (%) | Cyc |" in text
+    assert text.count("(as trained") == len(rows)  # one row as trained per policy, whatever was chosen
 
     # Rerun: everything finished is reused; a deleted evaluation is redone, and only it. A folder whose
     # evaluation-only settings differ is accepted (its evaluations record what they ran with).
