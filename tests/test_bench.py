@@ -132,6 +132,26 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
                             "--out", str(out)], capture_output=True, text=True)
     assert third.returncode != 0 and "other settings" in third.stderr
 
+    # Where a validation chooses another coefficient than the trained one (every candidate ties in this tiny
+    # run, so the trained one was kept above), the same seeds are also evaluated as trained, and both show.
+    from lerobot_cyclemanip.bench import evaluate, evaluate_as_trained, write_results
+
+    act = out / "train" / "block_hammering" / "act" / "checkpoints" / "000004" / "pretrained_model"
+    evaluate("block_hammering", "act", act, out, PRESETS["smoke"], coeff=-1.0)
+    again = evaluate_as_trained("block_hammering", "act", act, out, PRESETS["smoke"], chosen=-1.0)
+    assert json.loads((again / "execution.json").read_text())["temporal_ensemble_coeff"] == 0.01
+    methods = ["cyclemanip_diffusion", "act"]
+    rows = write_results(out, ["bottle_shaking", "block_hammering"], methods, "smoke", PRESETS["smoke"], eff)
+    hammer = rows[-1]
+    assert hammer["temporal_ensemble_coeff"] == -1.0 and hammer["as_trained"]["separate_evaluation"]
+    assert hammer["as_trained"]["temporal_ensemble_coeff"] == 0.01 and sum(hammer["as_trained"]["outcomes"].values()) == 2
+    text = (out / "results.md").read_text()
+    assert "| block_hammering | act | coeff -1 (validation's choice) |" in text
+    assert "| block_hammering | act | coeff 0.01 (as trained) |" in text
+    # a later choice of the trained coefficient leaves no stale as-trained evaluation behind
+    assert evaluate_as_trained("block_hammering", "act", act, out, PRESETS["smoke"], chosen=0.01) is None
+    assert not again.exists()
+
 
 def test_outcomes_separate_grasping_from_counting():
     from lerobot_cyclemanip.bench import outcome
