@@ -458,6 +458,14 @@ def outcome(report: dict) -> str:
     return "right count, end condition not met"
 
 
+def outcome_counts(ev: Path) -> dict[str, int]:
+    """How many of an evaluation folder's episodes ended in each outcome (OUTCOMES order)."""
+    from lerobot_cyclemanip.evaluate import load_reports
+
+    reports = load_reports(ev / "cycle_reports.jsonl")
+    return {k: sum(outcome(r) == k for r in reports) for k in OUTCOMES}
+
+
 def _head(method: str, preset: Preset) -> str:
     """The action head a method trains: diffusion (UNet + DDIM), regression (MLP chunk) or act (CVAE)."""
     if method in ("act", "act_cyclemanip"):
@@ -474,24 +482,19 @@ def _obs_description(method: str, preset: Preset) -> str:
         "cyclemanip", "cyclemanip_no_progress", "cyclemanip_diffusion", "act_cyclemanip") else "")
 
 
-def _as_trained(out: Path, task: str, method: str, execution: Path, metrics: dict, outcomes: dict) -> dict | None:
+def _as_trained(out: Path, task: str, method: str, row: dict) -> dict | None:
     """A row's results under its trained execution: the separate evaluation where the validation chose another
     coefficient, else the row's own numbers (one evaluation). None for a policy that runs chunks open loop."""
-    from lerobot_cyclemanip.evaluate import load_reports
-
     ev = out / "eval_as_trained" / task / method
+    keys = ("success_rate", "cycle_deviation", "exact_count_rate")
     if (ev / "cycle_metrics.json").exists():
-        metrics = json.loads((ev / "cycle_metrics.json").read_text())
-        outcomes = {k: sum(outcome(r) == k for r in load_reports(ev / "cycle_reports.jsonl")) for k in OUTCOMES}
-        coeff = json.loads((ev / "execution.json").read_text())["temporal_ensemble_coeff"]
-    elif execution.exists() and json.loads(execution.read_text())["temporal_ensemble_coeff"] is not None:
-        coeff = json.loads(execution.read_text())["temporal_ensemble_coeff"]
-    else:
+        m = json.loads((ev / "cycle_metrics.json").read_text())["overall"]
+        return {"temporal_ensemble_coeff": json.loads((ev / "execution.json").read_text())["temporal_ensemble_coeff"],
+                **{k: m[k] for k in keys}, "outcomes": outcome_counts(ev), "separate_evaluation": True}
+    if row["temporal_ensemble_coeff"] is None:
         return None
-    return {"temporal_ensemble_coeff": coeff, "success_rate": metrics["overall"]["success_rate"],
-            "cycle_deviation": metrics["overall"]["cycle_deviation"],
-            "exact_count_rate": metrics["overall"]["exact_count_rate"], "outcomes": outcomes,
-            "separate_evaluation": (ev / "cycle_metrics.json").exists()}
+    return {"temporal_ensemble_coeff": row["temporal_ensemble_coeff"], **{k: row[k] for k in keys},
+            "outcomes": row["outcomes"], "separate_evaluation": False}
 
 
 def _executions(row: dict) -> list[tuple[str, dict]]:
@@ -508,31 +511,26 @@ def _executions(row: dict) -> list[tuple[str, dict]]:
 def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: str, preset: Preset,
                   efficiency: dict) -> list[dict]:
     rows = []
-    from lerobot_cyclemanip.evaluate import load_reports
-
     for task in tasks:
         for method in methods:
             if not preset.runs(task, method):
                 continue
             ev = out / "eval" / task / method
             m = json.loads((ev / "cycle_metrics.json").read_text())
-            reports = load_reports(ev / "cycle_reports.jsonl")
-            outcomes = {k: sum(outcome(r) == k for r in reports) for k in OUTCOMES}
             execution = ev / "execution.json"
             choice = out / "validation" / task / method / "choice.json"
-            as_trained = _as_trained(out, task, method, execution, m, outcomes)
             rows.append({"task": task, "method": method, "success_rate": m["overall"]["success_rate"],
                          "cycle_deviation": m["overall"]["cycle_deviation"],
                          "exact_count_rate": m["overall"]["exact_count_rate"], "episodes": m["overall"]["episodes"],
                          "seeds": [min(m["seeds"]), max(m["seeds"])], "training_steps": preset.steps,
                          "demonstrations": preset.demos, "uses_instruction": USES_LANGUAGE[method],
-                         "per_n": m["per_n"], "failures": m["failures"], "outcomes": outcomes,
+                         "per_n": m["per_n"], "failures": m["failures"], "outcomes": outcome_counts(ev),
                          "preset": preset_name, "obs": _obs_description(method, preset),
                          "head": _head(method, preset),
                          "temporal_ensemble_coeff": json.loads(execution.read_text())["temporal_ensemble_coeff"]
                          if execution.exists() else None,
-                         "validation": json.loads(choice.read_text()) if choice.exists() else None,
-                         "as_trained": as_trained})
+                         "validation": json.loads(choice.read_text()) if choice.exists() else None})
+            rows[-1]["as_trained"] = _as_trained(out, task, method, rows[-1])
     (out / "results.json").write_text(json.dumps(rows, indent=2))
     data = (f"{preset.demos} demonstrations per task (N = 1..8 evenly"
             + (f"; {preset.noise_fraction:.0%} of them noise-injected, sigma {preset.noise} rad" if preset.noise else "")
@@ -678,7 +676,6 @@ def run_extrapolation(tasks: list[str], methods: list[str], out: Path, preset: P
                       device: str = "cpu") -> list[dict]:
     """Evaluate the trained policies at commanded counts outside the trained range (`cycles`, e.g. "9-12"),
     each executed as in the main evaluation; writes extrapolate/<cycles>/results.md and .json."""
-    from lerobot_cyclemanip.evaluate import load_reports
     from lerobot_cyclemanip.generate import parse_cycles
 
     lo, hi = parse_cycles(cycles)
@@ -695,7 +692,7 @@ def run_extrapolation(tasks: list[str], methods: list[str], out: Path, preset: P
             ev = folder / task / method
             m = _eval_run(task, ckpt, ev, folder / task / f"{method}.log", preset, preset.extrapolate_episodes, 1000,
                           coeff, device, f"extrapolating {method} on {task}", cycles)
-            outcomes = {k: sum(outcome(r) == k for r in load_reports(ev / "cycle_reports.jsonl")) for k in OUTCOMES}
+            outcomes = outcome_counts(ev)
             rows.append({"task": task, "method": method, "cycles": [lo, hi], "temporal_ensemble_coeff": coeff,
                          "success_rate": m["overall"]["success_rate"], "cycle_deviation": m["overall"]["cycle_deviation"],
                          "episodes": m["overall"]["episodes"], "per_n": m["per_n"], "outcomes": outcomes})

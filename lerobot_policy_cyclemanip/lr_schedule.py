@@ -25,7 +25,10 @@ from torch.optim.lr_scheduler import LambdaLR
 
 def cosine_horizon_factor(step: int, warmup_steps: int, horizon_steps: int) -> float:
     """The multiplier of the peak rate at `step`: linear from 0 over the warm-up, then a half cosine that
-    reaches 0 at `horizon_steps` (and stays there)."""
+    reaches 0 at `horizon_steps` (and stays there).
+
+    Not diffusers' `get_cosine_schedule_with_warmup(optimizer, warmup, horizon)`: the same up to the horizon,
+    but past it its cosine climbs back towards the peak, and a horizon shorter than the run must hold at 0."""
     if step < warmup_steps:
         return step / max(1, warmup_steps)
     progress = min(1.0, (step - warmup_steps) / max(1, horizon_steps - warmup_steps))
