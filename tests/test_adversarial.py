@@ -6,7 +6,7 @@ count is known by construction.
 
 import numpy as np
 import pytest
-from conftest import make, play
+from conftest import episode_setup, play, segments_before, segments_from
 
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.piper import GRIPPER_MAX
@@ -17,26 +17,7 @@ N = 3
 
 
 def setup(task, seed):
-    env = make(task)
-    env.unwrapped.reset(seed=seed, options={"target_cycles": N})
-    t = env.unwrapped.cyclic_task
-    return env, t, t.solve_waypoints()
-
-
-def prefix(segs, label_prefix):
-    """Segments up to (not including) the first one whose label starts with `label_prefix`."""
-    out = []
-    for s in segs:
-        if s.label.startswith(label_prefix):
-            break
-        out.append(s)
-    return out
-
-
-def suffix(segs, label):
-    """Segments from the first one labelled exactly `label` on."""
-    i = next(k for k, s in enumerate(segs) if s.label == label)
-    return segs[i:]
+    return episode_setup(task, seed, N)
 
 
 CYCLE = {"block_hammering": ("strike", "carry back", "up", "down"),
@@ -71,7 +52,7 @@ def test_stopping_mid_cycle(task, seed):
     """Two full cycles, then the third stops halfway to its far pose and the arm freezes there."""
     env, t, wp = setup(task, seed)
     cyc, *_ = CYCLE[task]
-    segs = prefix(t.expert_segments(wp, N), cyc) + cycles(task, t, wp, 2)
+    segs = segments_before(t.expert_segments(wp, N), cyc) + cycles(task, t, wp, 2)
     _, _, rest, far = CYCLE[task]
     segs.append(Segment(t.joint_target(wp[rest] + 0.5 * (wp[far] - wp[rest]), 0.0), 6, "halfway"))
     report = play(env, segs, extra_hold=60)
@@ -95,7 +76,7 @@ def test_tremor_without_a_real_cycle_counts_zero(task, seed):
         centre = wp[rest]  # held up, upright, with +-1 degree wrist tremor
     tremor = [Segment(t.joint_target(centre, 0.0), 10, "settle")]  # glide there first
     tremor += [Segment(t.joint_target(centre + rng.normal(0, 0.003, 6), 0.0), 1, "tremor") for _ in range(80)]
-    report = play(env, prefix(segs, cyc) + tremor + suffix(segs, after))
+    report = play(env, segments_before(segs, cyc) + tremor + segments_from(segs, after))
     assert report.counted_cycles == 0
     assert report.end_condition_met and not report.success
     assert report.failure == f"counted 0 cycles, commanded {N}"
@@ -117,7 +98,7 @@ def test_half_amplitude_cycles_still_count(task, seed):
         body.append(Segment(t.joint_target(wp["up"], 0.0), 6, "up"))
     else:
         body = cycles(task, t, wp, N, top_fraction=0.5)
-    report = play(env, prefix(segs, cyc) + body + suffix(segs, after))
+    report = play(env, segments_before(segs, cyc) + body + segments_from(segs, after))
     assert report.counted_cycles == N
     assert report.success
 
@@ -127,7 +108,7 @@ def test_half_amplitude_cycles_still_count(task, seed):
 def test_dropping_the_object_fails_as_dropped(task, seed):
     env, t, wp = setup(task, seed)
     cyc, after, rest, far = CYCLE[task]
-    segs = prefix(t.expert_segments(wp, N), cyc) + cycles(task, t, wp, 1)
+    segs = segments_before(t.expert_segments(wp, N), cyc) + cycles(task, t, wp, 1)
     segs += [Segment(t.joint_target(wp[rest], GRIPPER_MAX), 6, "drop"),
              Segment(home_joint_vector(), 25, "return"), Segment(home_joint_vector(), 20, "rest")]
     report = play(env, segs, extra_hold=40)
@@ -136,7 +117,9 @@ def test_dropping_the_object_fails_as_dropped(task, seed):
     assert report.counted_cycles <= 1  # no cycle is invented by the fall
 
 
-@pytest.mark.parametrize("task", sorted(CYCLE))
+# Arms that never move neither count nor end (chemical mixing and morse tapping check more in their modules).
+@pytest.mark.parametrize("task", sorted(CYCLE) + ["carrot_cutting", "dual_knife_chopping", "egg_beating",
+                                                  "roller_rolling"])
 def test_standing_still_counts_nothing(task):
     env, t, wp = setup(task, 0)
     report = play(env, [Segment(home_joint_vector(), 200, "still")])

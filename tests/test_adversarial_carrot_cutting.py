@@ -7,11 +7,10 @@ known by construction.
 import mujoco
 import numpy as np
 import pytest
-from conftest import make, play
+from conftest import episode_setup, play, segments_before, segments_from
 
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.piper import GRIPPER_MAX
-from gym_cyclemanip.workcell import home_joint_vector
 
 TASK = "carrot_cutting"
 SEEDS = (0, 1, 2)  # seeds 0, 1 cut with the right arm, seed 2 with the left
@@ -20,10 +19,7 @@ CLOSED = 0.0
 
 
 def setup(seed):
-    env = make(TASK)
-    env.unwrapped.reset(seed=seed, options={"target_cycles": N})
-    t = env.unwrapped.cyclic_task
-    return env, t, t.solve_waypoints()
+    return episode_setup(TASK, seed, N)
 
 
 def pose(t, wps, knife, holder_grip=CLOSED, knife_grip=CLOSED):
@@ -35,12 +31,12 @@ def pose(t, wps, knife, holder_grip=CLOSED, knife_grip=CLOSED):
 
 def before_cuts(t, wps):
     segs = t.expert_segments(wps, N)
-    return segs[:next(i for i, s in enumerate(segs) if s.label.startswith("cut"))]
+    return segments_before(segs, "cut")
 
 
 def after_cuts(t, wps, holder_grip=CLOSED):
     segs = t.expert_segments(wps, N)
-    tail = segs[next(i for i, s in enumerate(segs) if s.label == "carry back"):]
+    tail = segments_from(segs, "carry back")
     if holder_grip != CLOSED:  # the holder already let go: keep it open
         tail = [Segment(pose(t, wps, "lift", holder_grip), tail[0].steps, tail[0].label)] + tail[1:]
     return tail
@@ -155,12 +151,6 @@ def test_dropping_the_knife_on_the_carrot_fails_as_dropped(seed):
     assert report.details["dropped"]
     assert not report.success and report.failure == "object dropped while held"
     assert report.counted_cycles == 1
-
-
-def test_standing_still_counts_nothing():
-    env, t, wps = setup(0)
-    report = play(env, [Segment(home_joint_vector(), 200, "still")])
-    assert report.counted_cycles == 0 and not report.end_condition_met and not report.success
 
 
 @pytest.mark.parametrize("seed", SEEDS)

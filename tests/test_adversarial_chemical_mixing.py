@@ -7,7 +7,7 @@ drops are known by construction.
 import mujoco
 import numpy as np
 import pytest
-from conftest import make, play
+from conftest import episode_setup, play
 
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.piper import GRIPPER_MAX
@@ -19,10 +19,7 @@ N = 3
 
 
 def setup(seed):
-    env = make("chemical_mixing")
-    env.unwrapped.reset(seed=seed, options={"target_cycles": N})
-    t = env.unwrapped.cyclic_task
-    return env, t, t.solve_waypoints()
+    return episode_setup("chemical_mixing", seed, N)
 
 
 def index(segs, label_start):

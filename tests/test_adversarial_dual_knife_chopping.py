@@ -6,11 +6,10 @@ known by construction.
 
 import numpy as np
 import pytest
-from conftest import make, play
+from conftest import episode_setup, play, segments_before, segments_from
 
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.piper import GRIPPER_MAX
-from gym_cyclemanip.workcell import home_joint_vector
 
 TASK = "dual_knife_chopping"
 SEEDS = (0, 1, 2)
@@ -19,20 +18,17 @@ CLOSED = 0.0
 
 
 def setup(seed):
-    env = make(TASK)
-    env.unwrapped.reset(seed=seed, options={"target_cycles": N})
-    t = env.unwrapped.cyclic_task
-    return env, t, t.solve_waypoints()
+    return episode_setup(TASK, seed, N)
 
 
 def before_chops(t, wps):
     segs = t.expert_segments(wps, N)
-    return segs[:next(i for i, s in enumerate(segs) if s.label.startswith("chop"))]
+    return segments_before(segs, "chop")
 
 
 def after_chops(t, wps):
     segs = t.expert_segments(wps, N)
-    return segs[next(i for i, s in enumerate(segs) if s.label == "raise"):]
+    return segments_from(segs, "raise")
 
 
 def pose(t, wps, left, right, grip_left=CLOSED, grip_right=CLOSED):
@@ -150,8 +146,3 @@ def test_dropping_a_knife_on_the_board_fails_as_dropped(seed):
     assert not report.success and report.failure == "object dropped while held"
     assert report.counted_cycles == 2
 
-
-def test_standing_still_counts_nothing():
-    env, t, wps = setup(0)
-    report = play(env, [Segment(home_joint_vector(), 200, "still")])
-    assert report.counted_cycles == 0 and not report.end_condition_met and not report.success

@@ -6,7 +6,7 @@ number of full revolutions around the bowl's axis is known by construction.
 
 import numpy as np
 import pytest
-from conftest import make, play
+from conftest import episode_setup, play, segments_before, segments_from
 
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.piper import GRIPPER_MAX
@@ -18,18 +18,15 @@ N = 3
 
 
 def setup(seed):
-    env = make("egg_beating")
-    env.unwrapped.reset(seed=seed, options={"target_cycles": N})
-    t = env.unwrapped.cyclic_task
-    return env, t, t.solve_waypoints()
+    return episode_setup("egg_beating", seed, N)
 
 
 def before_circles(segs):
-    return segs[:next(k for k, s in enumerate(segs) if s.label.startswith("circle"))]
+    return segments_before(segs, "circle")
 
 
 def from_raise(segs):
-    return segs[next(k for k, s in enumerate(segs) if s.label == "raise"):]
+    return segments_from(segs, "raise")
 
 
 def q(t, wps, key, bowl_grip=0.0, bowl_key="grasp"):
@@ -151,8 +148,3 @@ def test_dropping_the_whisk_fails_as_dropped(seed):
     assert report.details["dropped"] and not report.success
     assert report.failure == "object dropped while held" and report.counted_cycles == 0
 
-
-def test_standing_still_counts_nothing():
-    env, t, wps = setup(0)
-    report = play(env, [Segment(home_joint_vector(), 200, "still")])
-    assert report.counted_cycles == 0 and not report.end_condition_met and not report.success

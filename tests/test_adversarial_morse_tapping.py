@@ -6,7 +6,7 @@ number of taps and their short/long pattern are known by construction.
 
 import numpy as np
 import pytest
-from conftest import make, play
+from conftest import episode_setup, make, play
 
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.tasks.morse_tapping import SOS, classify_taps
@@ -16,10 +16,7 @@ SEEDS = (0, 1, 2)
 
 
 def setup(seed):
-    env = make("morse_tapping")
-    env.unwrapped.reset(seed=seed, options={"target_cycles": 9})
-    t = env.unwrapped.cyclic_task
-    return env, t, t.solve_waypoints()
+    return episode_setup("morse_tapping", seed, 9)
 
 
 def taps(t, wp, pattern, down=4, up=4, short_hold=0, long_hold=10, depth=1.0):

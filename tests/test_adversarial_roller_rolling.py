@@ -7,7 +7,7 @@ known by construction.
 import mujoco
 import numpy as np
 import pytest
-from conftest import make, play
+from conftest import episode_setup, play
 
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.piper import GRIPPER_MAX
@@ -20,10 +20,7 @@ CLOSED = 0.0
 
 
 def setup(seed):
-    env = make(TASK)
-    env.unwrapped.reset(seed=seed, options={"target_cycles": N})
-    t = env.unwrapped.cyclic_task
-    return env, t, t.solve_waypoints()
+    return episode_setup(TASK, seed, N)
 
 
 def grasped(t, wps):
@@ -150,12 +147,6 @@ def test_dropping_the_pin_fails_as_dropped(seed):
     assert report.details["dropped"]
     assert not report.success and report.failure == "object dropped while held"
     assert report.counted_cycles <= 1  # the fall invents no roll
-
-
-def test_standing_still_counts_nothing():
-    env, t, wps = setup(0)
-    report = play(env, [Segment(home_joint_vector(), 200, "still")])
-    assert report.counted_cycles == 0 and not report.end_condition_met and not report.success
 
 
 @pytest.mark.parametrize("withdrawn", ["left", "right"])

@@ -7,18 +7,15 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_policy import run
+from conftest import STATE_REPO, run
 
 BIN = Path(sys.executable).parent
-REPO = "local/column_cache_test"
+REPO = STATE_REPO
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("column_cache") / "bottle"
-    run(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 3, "--cycles", "1-2",
-        "--root", root, "--repo-id", REPO, "--state-only")
-    return root
+def dataset(state_dataset):
+    return state_dataset.root
 
 
 def _items(root, episodes, indices, cached):

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_policy import run
+from conftest import run
 
 BIN = Path(sys.executable).parent
 CKPT = Path(__file__).resolve().parents[1] / "checkpoints" / "cpu" / "bottle_shaking"

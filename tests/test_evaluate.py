@@ -21,8 +21,9 @@ def test_recorder_spreads_counts_and_writes_one_report_per_seeded_episode(tmp_pa
             if terminated or truncated:
                 break
     env.reset()  # an autoreset-style episode: no seed, so it is not an evaluation episode
+    expert = env.unwrapped.expert()
     for _ in range(env.spec.max_episode_steps if env.spec else 400):
-        *_, terminated, truncated, _ = env.step(env.unwrapped.expert().act())
+        *_, terminated, truncated, _ = env.step(expert.act())
         if terminated or truncated:
             break
     rows = load_reports(path)

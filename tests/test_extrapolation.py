@@ -6,7 +6,7 @@ import pytest
 
 import gym_cyclemanip  # noqa: F401
 from gym_cyclemanip import gym_id
-from gym_cyclemanip.episode_limits import TRAINED_MAX_CYCLES, episode_limit, extrapolation_refusal
+from gym_cyclemanip.episode_limits import episode_limit, extrapolation_refusal
 from gym_cyclemanip.tasks import TASKS
 
 EXTRAPOLATABLE = sorted(t for t, cls in TASKS.items() if extrapolation_refusal(cls, 12) is None)

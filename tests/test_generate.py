@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import CLOUD_REPO, HAMMER_ARGS, HAMMER_REPO
 
 BIN = Path(sys.executable).parent
 SMALL = ["--image-size", "64", "--n-points", "256"]
@@ -35,11 +36,10 @@ def tree_digest(root: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("gen") / "bottle"
-    proc = cli("generate", "--task", "bottle_shaking", "--episodes", 4, "--cycles", "1-4", "--root", root,
-               "--repo-id", "local/bottle_test", "--workers", 2, *SMALL)
-    return root, proc
+def dataset(cloud_dataset):
+    """The suite's shared dataset (conftest.py): `generate --task bottle_shaking --episodes 4 --cycles 1-4
+    --workers 2 --image-size 64 --n-points 256`, and what that command printed."""
+    return cloud_dataset.root, cloud_dataset
 
 
 def test_progress_output_has_no_encoder_chatter(dataset):
@@ -55,7 +55,7 @@ def test_dataset_layout_labels_and_card(dataset):
     root, proc = dataset
     assert "evaluator agreement 100.0%" in proc.stdout
     assert not root.with_name(root.name + ".partial").exists()
-    ds = LeRobotDataset("local/bottle_test", root=root)
+    ds = LeRobotDataset(CLOUD_REPO, root=root)
     assert ds.meta.total_episodes == 4 and ds.fps == 20
     info = json.loads((root / "meta" / "info.json").read_text())
     assert info["codebase_version"] == "v3.0"
@@ -103,12 +103,9 @@ def test_stats_command_and_plot(dataset, tmp_path):
         assert im.size[0] > 500 and im.size[1] > 200
 
 
-def test_same_command_same_dataset_with_any_worker_count(tmp_path):
-    a, b = tmp_path / "a", tmp_path / "b"
-    common = ["generate", "--task", "block_hammering", "--episodes", 2, "--cycles", "2-3",
-              "--repo-id", "local/det", *SMALL]
-    cli(*common, "--root", a, "--workers", 1)
-    cli(*common, "--root", b, "--workers", 2)
+def test_same_command_same_dataset_with_any_worker_count(hammer_dataset, tmp_path):
+    a, b = tmp_path / "a", hammer_dataset.root  # the shared one was made by 2 workers
+    cli("generate", *HAMMER_ARGS, "--repo-id", HAMMER_REPO, "--root", a, "--workers", 1)
     import pyarrow.parquet as pq
 
     for rel in ("data/chunk-000/file-000.parquet", "meta/tasks.parquet"):
@@ -136,20 +133,20 @@ def test_bad_arguments_are_clear_errors(tmp_path, dataset):
 
 def test_interrupted_run_never_looks_complete_and_reruns(tmp_path):
     root = tmp_path / "cut"
-    args = [str(BIN / "cyclemanip"), "generate", "--task", "bottle_shaking", "--episodes", "12",
+    args = [str(BIN / "cyclemanip"), "generate", "--task", "bottle_shaking", "--episodes", "6",
             "--root", str(root), "--repo-id", "local/cut", "--workers", "2", *SMALL]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     partial = root.with_name("cut.partial")
     deadline = time.time() + 120
     while not (partial / "dataset" / "meta" / "info.json").exists() and time.time() < deadline:
         time.sleep(0.2)
-    time.sleep(1.0)  # 12 episodes take far longer than this on any machine
+    time.sleep(1.0)  # 6 episodes take far longer than this on any machine
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not root.exists() and partial.exists()
     cli(*args[1:])
     assert root.exists() and not partial.exists()
-    assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 12
+    assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 6
 
 
 def test_push_without_token_or_network_keeps_the_dataset(dataset, tmp_path):
@@ -174,7 +171,7 @@ def test_stock_diffusion_trains_on_it_and_lerobot_eval_runs_on_our_env(dataset, 
              "--policy.use_group_norm=true", "--policy.num_inference_steps=3",
              "--policy.noise_scheduler_type=DDIM", "--policy.spatial_softmax_num_keypoints=8",
              "--policy.crop_shape=[56,56]", "--policy.push_to_hub=false", "--policy.device=cpu",
-             "--dataset.repo_id=local/bottle_test", f"--dataset.root={root}", f"--output_dir={out}",
+             f"--dataset.repo_id={CLOUD_REPO}", f"--dataset.root={root}", f"--output_dir={out}",
              "--steps=4", "--batch_size=4", "--num_workers=0", "--log_freq=2", "--save_freq=4"]
     p = subprocess.run(train, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import make
+from conftest import STATE_ARGS, STATE_REPO, make
 
 from gym_cyclemanip.environment_state import environment_state_dim, environment_state_names
 from lerobot_cyclemanip.generate import GenerationPlan
@@ -27,16 +27,16 @@ def cli(*args, check=True):
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("noise") / "bottle"
-    proc = cli("generate", "--task", TASK, "--episodes", EPISODES, "--cycles", "-".join(map(str, CYCLES)),
-               "--root", root, "--repo-id", "local/noise_test", "--workers", 2, "--state-only",
-               "--noise", SIGMA, "--noise-fraction", 0.5)
+def dataset(state_dataset):
+    """The suite's shared state dataset (conftest.py), which is this module's generation command."""
+    assert STATE_ARGS == ("--task", TASK, "--episodes", EPISODES, "--cycles", "-".join(map(str, CYCLES)),
+                          "--workers", 2, "--state-only", "--noise", SIGMA, "--noise-fraction", 0.5)
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    ds = LeRobotDataset("local/noise_test", root=root)
+    root = state_dataset.root
+    ds = LeRobotDataset(STATE_REPO, root=root)
     record = json.loads((root / "meta" / "cyclemanip.json").read_text())
-    return root, proc, ds, record
+    return root, state_dataset, ds, record
 
 
 def episode_frames(ds, ep: int) -> dict[str, np.ndarray]:
@@ -184,7 +184,7 @@ def test_stock_policy_trains_on_it_and_lerobot_eval_runs_with_obs_type_state(dat
              "--policy.horizon=8", "--policy.n_action_steps=4", "--policy.n_obs_steps=2",
              "--policy.drop_n_last_frames=3", "--policy.num_inference_steps=3",
              "--policy.noise_scheduler_type=DDIM", "--policy.push_to_hub=false", "--policy.device=cpu",
-             "--dataset.repo_id=local/noise_test", f"--dataset.root={root}", f"--output_dir={out}",
+             f"--dataset.repo_id={STATE_REPO}", f"--dataset.root={root}", f"--output_dir={out}",
              "--steps=2", "--batch_size=4", "--num_workers=0", "--log_freq=1", "--save_freq=2"]
     p = subprocess.run(train, capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]

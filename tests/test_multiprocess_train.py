@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from test_policy import run
+from conftest import STATE_REPO, run
 
 from lerobot_cyclemanip.launch_watch import run_launch
 
 BIN = Path(sys.executable).parent
-REPO = "local/multiprocess_test"
+REPO = STATE_REPO
 TINY = ["--policy.type=cyclemanip", "--policy.preset=cpu_state", "--policy.fusion_dim=32",
         "--policy.regression_hidden=32", "--policy.history_d_model=16", "--policy.history_ff=32",
         "--policy.language_dim=16", "--policy.push_to_hub=false", "--policy.device=cpu"]
@@ -54,11 +54,8 @@ def losses(log: str, key: str) -> list[float]:
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("multiprocess") / "bottle"
-    run(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 4, "--cycles", "1-2",
-        "--root", root, "--repo-id", REPO, "--workers", 2, "--state-only")
-    return root
+def dataset(state_dataset):
+    return state_dataset.root
 
 
 def test_two_processes_train_resume_and_evaluate(dataset, tmp_path):

@@ -12,27 +12,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import CLOUD_REPO, build_policy, collate, run
 
 BIN = Path(sys.executable).parent
-REPO = "local/policy_test"
+REPO = CLOUD_REPO
 TINY = ["--policy.type=cyclemanip", "--policy.preset=cpu", "--policy.down_dims=[32,64]",
         "--policy.num_points=64", "--policy.fusion_dim=64", "--policy.push_to_hub=false", "--policy.device=cpu"]
 
 
-def run(*cmd, timeout=900):
-    env = dict(os.environ, MUJOCO_GL="egl", HF_HUB_OFFLINE="1")
-    proc = subprocess.run([str(c) for c in cmd], capture_output=True, text=True, env=env, timeout=timeout)
-    if proc.returncode != 0:
-        raise AssertionError(f"{' '.join(map(str, cmd))} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-6000:]}")
-    return proc
-
-
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("policy") / "bottle"
-    run(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 4, "--cycles", "1-4",
-        "--root", root, "--repo-id", REPO, "--workers", 2, "--image-size", 64, "--n-points", 256)
-    return root
+def dataset(cloud_dataset):
+    return cloud_dataset.root
 
 
 def tiny_config(**overrides):
@@ -44,22 +34,7 @@ def tiny_config(**overrides):
 
 
 def build(dataset, **overrides):
-    """Policy + processors exactly as lerobot-train makes them (make_policy, then the processor factory)."""
-    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
-    from lerobot.datasets.factory import resolve_delta_timestamps
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot.policies.factory import make_policy, make_pre_post_processors
-
-    cfg = tiny_config(**overrides)
-    meta = LeRobotDatasetMetadata(REPO, root=dataset)
-    ds = LeRobotDataset(REPO, root=dataset, delta_timestamps=resolve_delta_timestamps(cfg, meta))
-    policy = make_policy(cfg, ds_meta=ds.meta)
-    pre, post = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
-    return ds, policy, pre, post
-
-
-def collate(ds, indices):
-    return torch.utils.data.default_collate([ds[i] for i in indices])
+    return build_policy(tiny_config(**overrides), dataset, REPO, delta_timestamps=True)
 
 
 def test_history_step_attaches_each_samples_own_history(dataset):

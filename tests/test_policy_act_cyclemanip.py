@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_policy import run  # the CLIs with the test environment (MUJOCO_GL, offline), failing loudly
+from conftest import STATE_REPO, build_policy, collate, run
 
 BIN = Path(sys.executable).parent
-REPO = "local/act_cyclemanip_test"
+REPO = STATE_REPO
 TINY = dict(dim_model=32, n_heads=2, dim_feedforward=64, n_encoder_layers=1, n_decoder_layers=1,
             n_vae_encoder_layers=1, latent_dim=8, chunk_size=8, n_action_steps=1, temporal_ensemble_coeff=0.01,
             history_d_model=16, history_ff=32, pretrained_backbone_weights=None, device="cpu", push_to_hub=False)
@@ -22,29 +22,14 @@ TINY_FLAGS = ["--policy.type=act_cyclemanip"] + [
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("act_cyclemanip") / "bottle"
-    run(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 4, "--cycles", "1-2",
-        "--root", root, "--repo-id", REPO, "--workers", 2, "--state-only")
-    return root
+def dataset(state_dataset):
+    return state_dataset.root
 
 
 def build(dataset, **overrides):
-    """Policy + processors as lerobot-train makes them."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot.policies.factory import make_policy, make_pre_post_processors
-
     from lerobot_policy_cyclemanip import ACTCycleManipConfig
 
-    cfg = ACTCycleManipConfig(**{**TINY, **overrides})
-    ds = LeRobotDataset(REPO, root=dataset)
-    policy = make_policy(cfg, ds_meta=ds.meta)
-    pre, post = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
-    return ds, policy, pre, post
-
-
-def collate(ds, indices):
-    return torch.utils.data.default_collate([ds[int(i)] for i in indices])
+    return build_policy(ACTCycleManipConfig(**{**TINY, **overrides}), dataset, REPO)
 
 
 def test_shares_the_cyclemanip_history_step_and_encoder(dataset):
@@ -127,23 +112,35 @@ def test_missing_history_key_and_unlabelled_training_batches_are_clear_errors(da
         ACTCycleManipConfig(max_history=0)
 
 
-def test_lerobot_train_resume_then_lerobot_eval(dataset, tmp_path):
-    out = tmp_path / "train"
+@pytest.fixture(scope="module")
+def trained(dataset, tmp_path_factory):
+    """One real lerobot-train -> resume chain, shared by the tests below: 3 steps with two DataLoader workers
+    (the history step attaches each sample's history inside them) and a weight average (decay 0.5, a rate
+    high enough that the average visibly lags), then resumed to step 6."""
+    out = tmp_path_factory.mktemp("act_cyclemanip_train") / "train"
     common = [f"--dataset.repo_id={REPO}", f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=8",
-              "--log_freq=1"]
-    # two DataLoader workers: the history step attaches each sample's history inside them
+              "--log_freq=1", "--policy.ema_decay=0.5", "--policy.optimizer_lr=1e-2"]
     first = run(BIN / "lerobot-train", *TINY_FLAGS, *common, "--steps=3", "--save_freq=3", "--num_workers=2")
-    assert "progress_accuracy:" in first.stdout + first.stderr and "l1_loss:" in first.stdout + first.stderr
+    ckpt3 = out / "checkpoints" / "000003" / "pretrained_model"
+    resumed = run(BIN / "lerobot-train", f"--config_path={ckpt3 / 'train_config.json'}", "--resume=true",
+                  "--steps=6", "--save_freq=3", "--num_workers=0")
+    return out, first.stdout + first.stderr, resumed.stdout + resumed.stderr
+
+
+def _weights(out, step):
+    from safetensors.torch import load_file
+
+    return load_file(out / "checkpoints" / f"{step:06d}" / "pretrained_model" / "model.safetensors")
+
+
+def test_lerobot_train_resume_then_lerobot_eval(trained, tmp_path):
+    out, first, resumed = trained
+    assert "progress_accuracy:" in first and "l1_loss:" in first
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
     cfg = json.loads((ckpt / "config.json").read_text())
     assert cfg["type"] == "act_cyclemanip" and cfg["use_progress_head"]
-    resumed = run(BIN / "lerobot-train", f"--config_path={ckpt / 'train_config.json'}", "--resume=true",
-                  "--steps=6", "--save_freq=3", "--num_workers=0")
-    assert "step:6" in resumed.stdout + resumed.stderr
-    from safetensors.torch import load_file
-
-    w3 = load_file(out / "checkpoints" / "000003" / "pretrained_model" / "model.safetensors")
-    w6 = load_file(out / "checkpoints" / "000006" / "pretrained_model" / "model.safetensors")
+    assert "step:6" in resumed
+    w3, w6 = _weights(out, 3), _weights(out, 6)
     assert any(k.startswith("history_encoder.") for k in w6) and "history_diff_scale" in w6
     assert not torch.equal(w3["history_pos_embed.weight"], w6["history_pos_embed.weight"])  # it trains
     torch.testing.assert_close(w3["history_diff_scale"], w6["history_diff_scale"])
@@ -197,21 +194,16 @@ def test_relative_actions_train_on_offsets_from_the_joints_and_act_in_absolute_t
             k: v for k, v in policy.config.input_features.items() if k != "observation.state"})
 
 
-def test_weight_average_acts_in_eval_mode_and_travels_with_checkpoints(dataset, tmp_path):
+def test_weight_average_acts_in_eval_mode_and_travels_with_checkpoints(dataset, trained, tmp_path):
     from lerobot_policy_cyclemanip.modeling_act_cyclemanip import ACTCycleManipPolicy
 
-    out = tmp_path / "train"
-    run(BIN / "lerobot-train", *TINY_FLAGS, "--policy.ema_decay=0.5", f"--dataset.repo_id={REPO}",
-        f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=8", "--num_workers=0", "--steps=4",
-        "--save_freq=2", "--policy.optimizer_lr=1e-2")
-    from safetensors.torch import load_file
-
-    saved = load_file(out / "checkpoints" / "000004" / "pretrained_model" / "model.safetensors")
-    assert int(saved["weight_average.updates"]) == 4 and not bool(saved["weight_average.swapped_in"])
-    trained, average = saved["history_pos_embed.weight"], saved["weight_average.avg__history_pos_embed__weight"]
-    assert not torch.equal(trained, average)  # the average lags the trained weights
+    out, _, _ = trained
+    saved = _weights(out, 3)
+    assert int(saved["weight_average.updates"]) == 3 and not bool(saved["weight_average.swapped_in"])
+    trained_w, average = saved["history_pos_embed.weight"], saved["weight_average.avg__history_pos_embed__weight"]
+    assert not torch.equal(trained_w, average)  # the average lags the trained weights
     # lerobot-eval's loader: eval mode acts with the average, train mode gets the trained weights back
-    policy = ACTCycleManipPolicy.from_pretrained(out / "checkpoints" / "000004" / "pretrained_model")
+    policy = ACTCycleManipPolicy.from_pretrained(out / "checkpoints" / "000003" / "pretrained_model")
     assert not policy.training
     torch.testing.assert_close(policy.history_pos_embed.weight, average)
     # saved while acting with the average, it loads the same
@@ -219,13 +211,10 @@ def test_weight_average_acts_in_eval_mode_and_travels_with_checkpoints(dataset, 
     again = ACTCycleManipPolicy.from_pretrained(tmp_path / "in_eval")
     torch.testing.assert_close(again.history_pos_embed.weight, average)
     again.train()
-    torch.testing.assert_close(again.history_pos_embed.weight, trained)
+    torch.testing.assert_close(again.history_pos_embed.weight, trained_w)
     with pytest.raises(RuntimeError, match="eval mode"):
         policy.weight_average.update()
-    # the resumed run continues the average from the checkpoint's
-    run(BIN / "lerobot-train", f"--config_path={out / 'checkpoints' / '000002' / 'pretrained_model' / 'train_config.json'}",
-        "--resume=true", "--steps=4", "--save_freq=2", "--num_workers=0")
-    resumed = load_file(out / "checkpoints" / "000004" / "pretrained_model" / "model.safetensors")
-    assert int(resumed["weight_average.updates"]) == 4
+    # the resumed run (3 -> 6) continued the average from the checkpoint's: a new one would count 3
+    assert int(_weights(out, 6)["weight_average.updates"]) == 6
     with pytest.raises(ValueError, match="ema_decay"):
         build(dataset, ema_decay=1.5)

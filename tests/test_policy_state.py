@@ -10,43 +10,26 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_policy import run  # the CLIs with the test environment (MUJOCO_GL, offline), failing loudly
+from conftest import STATE_REPO, build_policy, collate, run
 
 BIN = Path(sys.executable).parent
-REPO = "local/policy_state_test"
+REPO = STATE_REPO
 TINY = ["--policy.type=cyclemanip", "--policy.preset=cpu_state", "--policy.fusion_dim=64",
         "--policy.regression_hidden=64", "--policy.history_d_model=32", "--policy.history_ff=64",
         "--policy.language_dim=16", "--policy.push_to_hub=false", "--policy.device=cpu"]
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("policy_state") / "bottle"
-    run(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 6, "--cycles", "1-3",
-        "--root", root, "--repo-id", REPO, "--workers", 2, "--state-only", "--noise", 0.02,
-        "--noise-fraction", 0.5)
-    return root
+def dataset(state_dataset):
+    return state_dataset.root
 
 
 def build(dataset, **overrides):
-    """Policy + processors as lerobot-train makes them."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-    from lerobot.policies.factory import make_policy, make_pre_post_processors
-
     from lerobot_policy_cyclemanip import CycleManipConfig
 
     kw = dict(preset="cpu_state", fusion_dim=64, regression_hidden=64, history_d_model=32, history_ff=64,
               language_dim=16, device="cpu", push_to_hub=False)
-    kw.update(overrides)
-    cfg = CycleManipConfig(**kw)
-    ds = LeRobotDataset(REPO, root=dataset)
-    policy = make_policy(cfg, ds_meta=ds.meta)
-    pre, post = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
-    return ds, policy, pre, post
-
-
-def collate(ds, indices):
-    return torch.utils.data.default_collate([ds[int(i)] for i in indices])
+    return build_policy(CycleManipConfig(**{**kw, **overrides}), dataset, REPO)
 
 
 def test_preset_reads_the_object_state_and_predicts_relative_chunks(dataset):

@@ -40,15 +40,13 @@ def entities(path: Path) -> set[str]:
         return set(rerun.recording.load_recording(str(path)).schema().entity_paths())
 
 
-def test_dataset_episode(tmp_path):
+def test_dataset_episode(hammer_dataset, tmp_path):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    root = tmp_path / "ds"
-    cli("generate", "--task", "block_hammering", "--episodes", 2, "--cycles", "2-3", "--root", root, "--repo-id",
-        "local/viz", "--image-size", 64, "--n-points", 128, "--workers", 1)
+    root = hammer_dataset.root  # block hammering, N = 2 and 3, with video and clouds
     out = tmp_path / "ep1.rrd"
     proc = cli("viz", "--dataset", root, "--episode", 1, "--save", out)
-    ds = LeRobotDataset("local/viz", root=root, episodes=[1])
+    ds = LeRobotDataset(hammer_dataset.repo_id, root=root, episodes=[1])
     assert f"logged {ds.num_frames} frames" in proc.stdout
     assert {"/camera/head", "/world/point_cloud", "/world/ee/left", "/world/ee/right", "/cycles/count",
             "/progress/true"} <= entities(out)
