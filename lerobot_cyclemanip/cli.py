@@ -309,6 +309,12 @@ def build_parser() -> argparse.ArgumentParser:
     y.add_argument("rest", nargs="*")
     y.set_defaults(func=_deploy)
 
+    # Listed for --help only: main() hands `cyclemanip eval ...` to evaluate.run_eval before parsing, since its
+    # flags are lerobot-eval's (`cyclemanip eval --help` shows them).
+    sub.add_parser("eval", add_help=False,
+                   help="lerobot-eval plus the cycle metrics (Suc, Cyc) and per-episode cycle reports; takes "
+                        "lerobot-eval's flags (cyclemanip eval --help)")
+
     b = sub.add_parser("bench", help="train and evaluate CycleManip and LeRobot's policies side by side")
     b.add_argument("--tasks", default="bottle_shaking,block_hammering", help="comma-separated task names")
     b.add_argument("--methods", default=",".join(_bench_methods()), help="comma-separated methods")

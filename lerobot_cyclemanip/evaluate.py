@@ -135,6 +135,23 @@ def _print_metrics(metrics: dict, out_dir: Path) -> None:
     print(f"wrote {out_dir / METRICS} and {out_dir / REPORTS}")
 
 
+def _refuse_a_policy_that_does_not_fit(args: list[str]) -> None:
+    """Before anything heavy starts: a local checkpoint whose inputs the env does not give (another task's) is
+    refused with what to run instead (lerobot_cyclemanip/policy_fit.py)."""
+    policy = _flag(args, "--policy.path")
+    if policy is None or not Path(policy).is_dir():
+        return  # a Hub id, or no policy: lerobot-eval says what is wrong
+    from lerobot_cyclemanip.env_features import DEFAULT_TASK
+    from lerobot_cyclemanip.policy_fit import misfit
+
+    try:
+        problem = misfit(Path(policy), _flag(args, "--env.task") or DEFAULT_TASK)
+    except (ValueError, FileNotFoundError) as err:  # an unknown task, a folder that is no checkpoint
+        raise SystemExit(f"error: {err}") from None
+    if problem:
+        raise SystemExit(f"error: {problem}\nNothing was run.")
+
+
 def run_eval(args: list[str]) -> int:
     if any(a in ("-h", "--help") for a in args):
         print(__doc__)
@@ -150,6 +167,7 @@ def run_eval(args: list[str]) -> int:
     if _flag(args, "--env.type") not in (None, "cyclemanip"):
         raise SystemExit("error: cyclemanip eval evaluates on --env.type=cyclemanip; use lerobot-eval for "
                          "other envs")
+    _refuse_a_policy_that_does_not_fit(args)
     out = _flag(args, "--output_dir")
     extra = []
     if out is None:

@@ -21,14 +21,14 @@ from lerobot.envs.configs import EnvConfig
 # Registers the gym ids on import. AsyncVectorEnv workers (forkserver) unpickle this config and so import
 # this module, which is what makes `gym_cyclemanip/<task>` known inside them.
 import gym_cyclemanip  # noqa: F401
-from gym_cyclemanip.environment_state import environment_state_dim
 from gym_cyclemanip.episode_limits import TRAINED_MAX_CYCLES, episode_limit, extrapolation_refusal, task_class
+from lerobot_cyclemanip.env_features import DEFAULT_TASK, FEATURES_MAP, observation_shapes
 
 
 @EnvConfig.register_subclass("cyclemanip")
 @dataclass
 class CycleManipEnvConfig(EnvConfig):
-    task: str | None = "BottleShaking-v0"  # a gym id without the package prefix
+    task: str | None = DEFAULT_TASK  # a gym id without the package prefix
     fps: int = 20  # the envs' control rate
     obs_type: str = "all"  # state | pixels | point_cloud | all (see gym_cyclemanip.env)
     image_size: int = 224  # head-camera width = height
@@ -39,18 +39,11 @@ class CycleManipEnvConfig(EnvConfig):
     # "9-12": counts beyond the trained range (refused where the task cannot make them; longer episodes)
     report_path: str | None = None  # append one JSON cycle report per evaluated episode here
     features: dict[str, PolicyFeature] = field(default_factory=dict)
-    features_map: dict[str, str] = field(default_factory=lambda: {
-        "action": "action",
-        "agent_pos": "observation.state",
-        "ee_pose": "observation.ee_pose",
-        "environment_state": "observation.environment_state",
-        "pixels/head": "observation.images.head",
-        "point_cloud": "observation.point_cloud",
-    })
+    features_map: dict[str, str] = field(default_factory=lambda: dict(FEATURES_MAP))
 
     def __post_init__(self):
         try:
-            env_dim = environment_state_dim(self.task)
+            shapes = observation_shapes(self.task, self.obs_type, self.image_size, self.n_points)
         except ValueError as err:
             raise ValueError(f"--env.task: {err}") from None
         if self.cycles:
@@ -59,17 +52,10 @@ class CycleManipEnvConfig(EnvConfig):
             refusal = extrapolation_refusal(task_class(self.task), parse_cycles(self.cycles)[1])
             if refusal:
                 raise ValueError(f"--env.cycles={self.cycles}: {refusal}")
-        self.features = {
-            "action": PolicyFeature(type=FeatureType.ACTION, shape=(14,)),
-            "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(14,)),
-            "ee_pose": PolicyFeature(type=FeatureType.STATE, shape=(16,)),
-            "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(env_dim,)),
-        }
-        if self.obs_type in ("pixels", "all"):
-            self.features["pixels/head"] = PolicyFeature(type=FeatureType.VISUAL,
-                                                         shape=(self.image_size, self.image_size, 3))
-        if self.obs_type in ("point_cloud", "all"):
-            self.features["point_cloud"] = PolicyFeature(type=FeatureType.STATE, shape=(self.n_points, 6))
+        types = {"agent_pos": FeatureType.STATE, "ee_pose": FeatureType.STATE, "environment_state": FeatureType.ENV,
+                 "pixels/head": FeatureType.VISUAL, "point_cloud": FeatureType.STATE}
+        self.features = {"action": PolicyFeature(type=FeatureType.ACTION, shape=(14,)),
+                         **{k: PolicyFeature(type=types[k], shape=shape) for k, shape in shapes.items()}}
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False):
         """LeRobot's default vector env, each env wrapped in `CycleEvalRecorder` (counts spread over seeds,

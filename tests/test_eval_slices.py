@@ -57,3 +57,30 @@ def test_mismatched_or_overlapping_slices_are_refused(runs, tmp_path):
     assert "--env.episode_length = '30' vs '40'" in merge(runs / "a", runs / "other")
     assert "seed 1000 was evaluated by both" in merge(runs / "a", runs / "whole")
     assert "not a finished `cyclemanip eval` folder" in merge(runs / "a", tmp_path)
+
+
+def test_a_checkpoint_of_another_task_or_obs_type_is_refused_before_anything_runs(tmp_path):
+    """Issue 26: the bottle-shaking checkpoint on block hammering used to die inside the model with a tensor-size
+    RuntimeError; now it is refused before lerobot-eval starts, naming both sides and what to run instead."""
+    import subprocess
+
+    def refused(*flags):
+        out = tmp_path / f"e{len(list(tmp_path.iterdir()))}"
+        proc = subprocess.run([str(BIN / "cyclemanip"), "eval", f"--policy.path={CKPT}", *flags, f"--output_dir={out}",
+                               "--eval.n_episodes=1"], capture_output=True, text=True, timeout=300)
+        assert proc.returncode != 0 and not out.exists(), proc.stdout[-2000:] + proc.stderr[-2000:]
+        assert "Traceback" not in proc.stderr and "Nothing was run." in proc.stderr
+        return proc.stderr
+
+    err = refused("--env.task=BlockHammering-v0", "--env.obs_type=state")
+    assert f"--policy.path={CKPT} (trained on bottle_shaking) does not fit --env.task=BlockHammering-v0" in err
+    assert "observation.environment_state: the policy reads (16,), the env gives (32,)" in err
+    assert "evaluate it on --env.task=BottleShaking-v0" in err
+    assert f"evaluate --policy.path={CKPT.parent / 'block_hammering'} on BlockHammering-v0" in err
+    # a task of the same object-state size is refused all the same: the task comes from the training data
+    err = refused("--env.task=RollerRolling-v0")
+    assert "(trained on bottle_shaking) does not fit --env.task=RollerRolling-v0" in err
+    assert "the policy reads bottle_shaking's object state, the env gives roller_rolling's" in err
+    # and `cyclemanip --help` lists eval beside the other commands
+    helped = subprocess.run([str(BIN / "cyclemanip"), "--help"], capture_output=True, text=True, timeout=60).stdout
+    assert "eval" in helped.split("positional arguments")[1] and "Suc, Cyc" in helped

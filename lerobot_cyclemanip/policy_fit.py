@@ -1,0 +1,90 @@
+"""Does a trained policy fit the env it is about to run in?
+
+A checkpoint of one task run on another dies deep inside the model (`RuntimeError: The size of tensor a (32)
+must match the size of tensor b (16)`), after the envs were built. `cyclemanip eval` asks `misfit` first and
+refuses with what the checkpoint reads, what the env gives, the task the checkpoint was trained on and the
+shipped checkpoint to use instead. The 1-D inputs are compared (joints, end-effector poses, object state: that
+each exists and has the checkpoint's size), and, for the object state, the task (each task lays out its own
+bodies). Images and clouds are not: a policy's config lists every feature of its dataset, including those
+it does not read (the point-cloud cyclemanip lists the head camera), and policies resize and sample those.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+
+def policy_inputs(policy_dir: Path) -> dict[str, tuple[int, ...]]:
+    """The input features a checkpoint's config.json declares: {key: shape}."""
+    config = Path(policy_dir) / "config.json"
+    if not config.exists():
+        raise FileNotFoundError(f"--policy.path={policy_dir}: no config.json (a pretrained_model folder has one)")
+    features = json.loads(config.read_text()).get("input_features") or {}
+    return {key: tuple(f["shape"]) for key, f in features.items()}
+
+
+def trained_task(policy_dir: Path) -> str | None:
+    """The task a checkpoint was trained on: from its dataset's generation record when that dataset is here,
+    else from the task name in the dataset's repo id (`cyclemanip generate` and the bench name them so)."""
+    from gym_cyclemanip.tasks import TASKS
+
+    train_config = Path(policy_dir) / "train_config.json"
+    if not train_config.exists():
+        return None
+    dataset = json.loads(train_config.read_text()).get("dataset") or {}
+    record = Path(dataset.get("root") or "/nonexistent") / "meta" / "cyclemanip.json"
+    try:
+        return json.loads(record.read_text())["plan"]["task"]
+    except (OSError, ValueError, KeyError):
+        pass
+    repo = dataset.get("repo_id") or ""
+    named = [t for t in TASKS if t in repo]
+    return max(named, key=len) if named else None
+
+
+def misfit(policy_dir: Path, env_task_id: str) -> str | None:
+    """None when the policy's inputs fit the env of `env_task_id` ("BlockHammering-v0"), else a message naming
+    each difference and what to run."""
+    from gym_cyclemanip.environment_state import environment_state_names
+    from gym_cyclemanip.episode_limits import task_class
+    from lerobot_cyclemanip.env_features import policy_shapes
+
+    wanted, given = policy_inputs(policy_dir), policy_shapes(env_task_id)
+    problems = []
+    for key, shape in wanted.items():
+        if len(shape) != 1:
+            continue  # images and clouds: a config lists every dataset feature, not only those its policy reads
+        if key not in given:
+            problems.append(f"  {key} {shape}: the policy reads it, the env gives none")
+        elif given[key] != shape:
+            problems.append(f"  {key}: the policy reads {shape}, the env gives {given[key]}")
+    task = trained_task(policy_dir)
+    env_task = task_class(env_task_id).name
+    state = "observation.environment_state"
+    if task and task != env_task and state in wanted and not any(p.startswith(f"  {state}") for p in problems):
+        # the same size is no fit: each task lays out its own bodies (environment_state_names)
+        problems.append(f"  {state}: the policy reads {task}'s object state, the env gives {env_task}'s "
+                        f"({', '.join(environment_state_names(env_task)[:2])}, ...)")
+    if not problems:
+        return None
+    lines = [f"--policy.path={policy_dir}" + (f" (trained on {task})" if task else "") +
+             f" does not fit --env.task={env_task_id}:", *problems]
+    advice = []
+    if task and task != env_task:
+        advice.append(f"evaluate it on --env.task={task_class(task).gym_id}")
+    shipped = _shipped_checkpoint(env_task)
+    if shipped is not None and shipped.resolve() != Path(policy_dir).resolve():
+        advice.append(f"evaluate --policy.path={shipped} on {env_task_id}")
+    if advice:
+        lines.append("What to do: " + "; or ".join(advice) + ".")
+    return "\n".join(lines)
+
+
+def _shipped_checkpoint(task: str) -> Path | None:
+    from lerobot_cyclemanip.showcase import checkpoint
+
+    try:
+        return checkpoint(task)
+    except FileNotFoundError:
+        return None
