@@ -59,7 +59,7 @@ def test_mismatched_or_overlapping_slices_are_refused(runs, tmp_path):
     assert "not a finished `cyclemanip eval` folder" in merge(runs / "a", tmp_path)
 
 
-def test_a_checkpoint_of_another_task_or_obs_type_is_refused_before_anything_runs(tmp_path):
+def test_a_checkpoint_of_another_task_is_refused_before_anything_runs(tmp_path):
     """Issue 26: the bottle-shaking checkpoint on block hammering used to die inside the model with a tensor-size
     RuntimeError; now it is refused before lerobot-eval starts, naming both sides and what to run instead."""
     import subprocess
