@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 import gym_cyclemanip  # noqa: E402
 from gym_cyclemanip.expert import ExpertPlanningError  # noqa: E402
 from gym_cyclemanip.instructions import count_phrase  # noqa: E402
-from gym_cyclemanip.scene import TABLE_Z  # noqa: E402
+from gym_cyclemanip.point_cloud import CloudSpec  # noqa: E402
 from gym_cyclemanip.tasks import TASKS  # noqa: E402
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -138,7 +138,7 @@ def point_cloud_storage(root: Path, info: dict) -> dict:
     rng = np.random.default_rng(0)
     t0 = time.perf_counter()
     for _ in range(50):
-        cam.point_cloud(base.wc.data, rgb, depth, 1024, rng, TABLE_Z)
+        cam.point_cloud(base.wc.data, rgb, depth, CloudSpec(n_points=1024), rng)
     rebuild_ms = (time.perf_counter() - t0) / 50 * 1000
     t0 = time.perf_counter()
     for _ in range(50):

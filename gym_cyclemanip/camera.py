@@ -1,4 +1,5 @@
-"""Head-camera RGB-D in one render pass, and the world-frame point cloud built from it.
+"""Head-camera RGB-D in one render pass, the camera's intrinsics and pose, and the point cloud built from them
+by the shared depth -> cloud function (point_cloud.py).
 
 Why not `mujoco.Renderer`: it needs two passes for RGB and depth, while one `mjr_render` followed by one
 `mjr_readPixels` of both buffers halves the cost (notes/mujoco-sim.md §1, pitfall 2); and it takes its
@@ -17,12 +18,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless by default; must precede t
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-# Workspace crop for the point cloud, relative to the table top (metres). The table itself is kept (a
-# thin slab above its surface) so that the policy sees where the objects stand.
-CROP_X = (-0.6, 0.6)
-CROP_Y = (-0.45, 0.45)
-CROP_Z_ABOVE_TABLE = (-0.005, 0.8)
+from gym_cyclemanip.point_cloud import CloudSpec, Intrinsics, depth_to_cloud  # noqa: E402
 
+# MuJoCo's camera frame looks along -z with y up; OpenCV's (and a RealSense's) along +z with y down.
+_MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
 
 def _gl_context(width: int, height: int):
     backend = os.environ.get("MUJOCO_GL", "egl").lower()
@@ -61,10 +60,7 @@ class RGBDCamera:
         # Constants of the reversed-Z depth mapping (same algebra as mujoco.Renderer.render).
         self._c = -0.5 * (-(far + near) / (far - near)) - 0.5
         self._d = -0.5 * (-(2 * far * near) / (far - near))
-        fy = 0.5 * height / np.tan(np.deg2rad(model.cam_fovy[self.camera_id]) / 2)
-        u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
-        # Pixel rays in the camera frame (x right, y up, looking along -z), per unit of depth.
-        self._rays = np.stack([(u - width / 2) / fy, -(v - height / 2) / fy, -np.ones_like(u)], -1)
+        self.intrinsics = Intrinsics.from_fovy(float(model.cam_fovy[self.camera_id]), width, height)
 
     def _draw(self, data: mujoco.MjData) -> None:
         self._gl.make_current()  # several envs (each with a context) may share a process
@@ -85,38 +81,20 @@ class RGBDCamera:
         mujoco.mjr_readPixels(self._rgb, None, self._rect, self._context)
         return np.flipud(self._rgb).copy()
 
-    def point_cloud(self, data: mujoco.MjData, rgb: np.ndarray, depth: np.ndarray, n_points: int,
-                    rng: np.random.Generator, table_z: float) -> np.ndarray:
-        """World-frame (n_points, 6) float32 cloud: xyz in metres and rgb in [0, 1], cropped to the
-        workspace and uniformly down-sampled (farthest-point sampling costs 100x more, notes §3)."""
-        rot, origin = data.cam_xmat[self.camera_id].reshape(3, 3), data.cam_xpos[self.camera_id]
-        rays, flat_depth = self._rays.reshape(-1, 3), depth.reshape(-1)
-        z0, z1 = table_z + CROP_Z_ABOVE_TABLE[0], table_z + CROP_Z_ABOVE_TABLE[1]
+    def cam_to_world(self, data: mujoco.MjData) -> np.ndarray:
+        """4x4 pose of the camera in the world, in OpenCV's camera convention (x right, y down, z forward)."""
+        pose = np.eye(4)
+        pose[:3, :3] = data.cam_xmat[self.camera_id].reshape(3, 3) @ _MUJOCO_TO_OPENCV
+        pose[:3, 3] = data.cam_xpos[self.camera_id]
+        return pose
 
-        def unproject(idx):
-            return (rays[idx] * flat_depth[idx, None]) @ rot.T + origin
-
-        def inside(xyz):
-            return ((xyz[:, 0] > CROP_X[0]) & (xyz[:, 0] < CROP_X[1]) & (xyz[:, 1] > CROP_Y[0])
-                    & (xyz[:, 1] < CROP_Y[1]) & (xyz[:, 2] > z0) & (xyz[:, 2] < z1))
-
-        # Rejection sampling: unproject 3N random pixels and keep those inside the crop. That is uniform
-        # over the cropped pixels, like sampling the full cropped cloud, at a fraction of the cost of
-        # unprojecting all H x W pixels (most of the image shows the workspace).
-        idx = rng.integers(flat_depth.size, size=3 * n_points)
-        xyz = unproject(idx)
-        ok = inside(xyz)
-        if ok.sum() >= n_points:
-            pick, pts = idx[ok][:n_points], xyz[ok][:n_points]
-        else:  # little of the image is inside the workspace: sample from every cropped pixel
-            all_xyz = unproject(np.arange(flat_depth.size))
-            keep = np.flatnonzero(inside(all_xyz))
-            if keep.size == 0:
-                return np.zeros((n_points, 6), np.float32)
-            pick = rng.choice(keep, size=n_points, replace=keep.size < n_points)
-            pts = all_xyz[pick]
-        colors = rgb.reshape(-1, 3)[pick].astype(np.float32) / 255.0
-        return np.concatenate([pts.astype(np.float32), colors], axis=1)
+    def point_cloud(self, data: mujoco.MjData, rgb: np.ndarray, depth: np.ndarray, spec: CloudSpec,
+                    rng: np.random.Generator, exclude=None) -> np.ndarray:
+        """The world-frame (n_points, channels) cloud of a rendered frame (point_cloud.depth_to_cloud). A frame
+        with nothing left in the crop (an arm hiding everything) gives an all-zero cloud rather than an error:
+        an episode must go on."""
+        return depth_to_cloud(depth, self.intrinsics, self.cam_to_world(data), spec, rng, rgb=rgb,
+                              exclude=exclude, empty="zeros")
 
     def close(self) -> None:
         if self._gl is not None:

@@ -4,7 +4,10 @@ Observations (selected by `obs_type`, like gym-aloha):
     "state":        agent_pos (14), ee_pose (16) and environment_state (16 per key object of the task:
                     pose, z-axis and offsets from both tcps; see gym_cyclemanip/environment_state.py)
     "pixels":       + pixels: {"head": H x W x 3 uint8}
-    "point_cloud":  + point_cloud: (n_points, 6) float32, world-frame xyz (m) and rgb in [0, 1]
+    "point_cloud":  + point_cloud: (n_points, 6) float32, world-frame xyz (m) and rgb in [0, 1], from the head
+                    camera's depth by the shared function (point_cloud.py): cropped above the table, the
+                    arms' own points removed by their kinematics (cloud_remove_robot), a 5 mm voxel grid
+                    (cloud_voxel) and farthest-point sampling (cloud_sampling="fps", or "uniform")
     "all":          pixels and point_cloud
 Every obs_type has agent_pos, ee_pose and environment_state; environment_state_dim(task) gives its size.
 Action: 14-D absolute joint targets [left joint1..6, left gripper, right joint1..6, right gripper],
@@ -27,7 +30,8 @@ from gym_cyclemanip.counting import CycleReport
 from gym_cyclemanip.environment_state import environment_state, environment_state_dim
 from gym_cyclemanip.instructions import make_instruction
 from gym_cyclemanip.piper import GRIPPER_MAX
-from gym_cyclemanip.scene import CONTROL_HZ, HEAD_CAMERA, TABLE_Z, build_scene
+from gym_cyclemanip.point_cloud import CloudSpec, RobotMask
+from gym_cyclemanip.scene import CONTROL_HZ, HEAD_CAMERA, build_scene, robot_geoms
 from gym_cyclemanip.tasks import TASKS
 from gym_cyclemanip.workcell import EE_NAMES, JOINT_NAMES, Workcell, home_joint_vector
 
@@ -39,7 +43,8 @@ class CycleManipEnv(gym.Env):
 
     def __init__(self, task: str, obs_type: str = "state", render_mode: str | None = "rgb_array",
                  image_size: int | tuple[int, int] = 224, n_points: int = 1024, min_cycles: int = 1,
-                 max_cycles: int = 8):
+                 max_cycles: int = 8, cloud_sampling: str = "fps", cloud_voxel: float | None = 0.005,
+                 cloud_remove_robot: bool = True):
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
         if obs_type not in OBS_TYPES:
@@ -51,6 +56,9 @@ class CycleManipEnv(gym.Env):
         self.render_mode = render_mode
         self.width, self.height = (image_size, image_size) if isinstance(image_size, int) else image_size
         self.n_points = n_points
+        self.cloud_spec = CloudSpec(n_points=n_points, voxel=cloud_voxel, sampling=cloud_sampling)
+        self.cloud_remove_robot = cloud_remove_robot
+        self._robot_mask: RobotMask | None = None
         self.min_cycles, self.max_cycles = min_cycles, max_cycles
         self.joint_names, self.ee_names = JOINT_NAMES, EE_NAMES
 
@@ -102,6 +110,7 @@ class CycleManipEnv(gym.Env):
             self._camera.close()
             self._camera = None
         self.wc = Workcell(model)
+        self._robot_mask = RobotMask(model, robot_geoms(model)) if self.cloud_remove_robot else None
         self.wc.set_joint_vector(home_joint_vector())
         self.cyclic_task.bind(self.wc)
         self._pc_rng = np.random.default_rng(rng.integers(2**63))
@@ -160,8 +169,9 @@ class CycleManipEnv(gym.Env):
         if self.obs_type in ("pixels", "all"):
             obs["pixels"] = {"head": rgb}
         if self.obs_type in ("point_cloud", "all"):
-            obs["point_cloud"] = self._cam().point_cloud(self.wc.data, rgb, depth, self.n_points,
-                                                         self._pc_rng, TABLE_Z)
+            data = self.wc.data
+            exclude = (lambda xyz: self._robot_mask(xyz, data)) if self._robot_mask is not None else None
+            obs["point_cloud"] = self._cam().point_cloud(data, rgb, depth, self.cloud_spec, self._pc_rng, exclude)
         return obs
 
     def _info(self) -> dict:

@@ -116,6 +116,14 @@ def arm_index(model: mujoco.MjModel, side: str) -> ArmIndex:
     )
 
 
+def robot_geoms(model: mujoco.MjModel) -> list[int]:
+    """The rig's own geoms: both arms (every body under `left/` or `right/`) and their pedestals. What a real rig
+    knows of itself too (its URDF and mounting), so removing their points needs no knowledge of the objects."""
+    arm_bodies = {b for b in range(model.nbody) if model.body(b).name.startswith(tuple(f"{a}/" for a in ARMS))}
+    pedestals = {model.geom(f"{a}_pedestal").id for a in ARMS}
+    return [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in arm_bodies or g in pedestals]
+
+
 def add_free_box(spec: mujoco.MjSpec, name: str, half_size, mass: float, rgba, pos=(0, 0, 1.0),
                  friction=(1.0, 0.005, 0.0001)) -> mujoco.MjsBody:
     """Add a free-floating box body with one geom named `<name>_geom`."""

@@ -70,6 +70,7 @@ class Preset:
     # act_cyclemanip's own options on top of `act` (ACT's flags stay shared, so the pair sees one schedule)
     act_cyclemanip: list[str] = field(default_factory=list)
     state_only: bool = False  # datasets without video or point cloud; policies see the object state instead
+    cloud_only: bool = False  # datasets of what a robot has: the point cloud, no video and no object state
     noise: float = 0.0  # > 0: part of the demonstrations are noise-injected (cyclemanip generate --noise)
     noise_fraction: float = 1.0  # ...this share of them
     parallel: int = 1  # trainings (each followed by its evaluation) run at the same time
@@ -88,7 +89,7 @@ class Preset:
 
     @property
     def obs_type(self) -> str:
-        return "state" if self.state_only else "all"
+        return "state" if self.state_only else "point_cloud" if self.cloud_only else "all"
 
     def runs(self, task: str, method: str) -> bool:
         return task in self.method_tasks.get(method, [task])
@@ -189,6 +190,22 @@ PRESETS = {
                        "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2", "--policy.n_decoder_layers=1",
                        *_ACT_OPTIMIZER, *_horizon_schedule(2 * CPU_STEPS, lr=3e-4)],
                   act_cyclemanip=_ACT_CYCLEMANIP_OPTIONS),
+    # Issue 27: what a robot has. The cpu preset's data plan, steps, schedule and methods with the head camera's
+    # point cloud instead of the simulator's object state: datasets without video and without
+    # observation.environment_state (128 points from 128 px depth: above the table, the arms' own points removed,
+    # farthest-point sampled; gym_cyclemanip/point_cloud.py), and cyclemanip's `cpu_cloud` policy preset.
+    "cpu_cloud": Preset(demos=480, steps=CPU_STEPS, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=3500,
+                        image_size=128, n_points=128, cloud_only=True, noise=0.02, noise_fraction=0.5, parallel=2,
+                        threads=1, ensemble_candidates=[0.01, -1.0], validation_episodes=16,
+                        cyclemanip=["--policy.preset=cpu_cloud", f"--policy.scheduler_horizon_steps={2 * CPU_STEPS}",
+                                    "--policy.down_dims=[32,64,128]"],
+                        diffusion=[*_DIFFUSION_COMMON, "--policy.down_dims=[32,64,128]",
+                                   "--policy.diffusion_step_embed_dim=32", *_DIFFUSION_OPTIMIZER,
+                                   *_horizon_schedule(2 * CPU_STEPS, lr=1e-4)],
+                        act=[*_ACT_ENSEMBLED, *_ACT_NO_VAE, "--policy.dim_model=128", "--policy.n_heads=4",
+                             "--policy.dim_feedforward=512", "--policy.n_encoder_layers=2",
+                             "--policy.n_decoder_layers=1", *_ACT_OPTIMIZER, *_horizon_schedule(2 * CPU_STEPS, lr=3e-4)],
+                        act_cyclemanip=_ACT_CYCLEMANIP_OPTIONS),
     # The issue-5 preset (64 px images and 512-point clouds, 800 steps at batch 16): kept so that its run can be
     # reproduced; nothing learned the task at that budget (docs/results_vision_cpu.md).
     "cpu_vision": Preset(demos=64, steps=800, batch_size=16, eval_episodes=24, image_size=64, n_points=512,
@@ -250,6 +267,8 @@ def dataset_for(task: str, out: Path, preset: Preset) -> Path:
            "--n-points", str(preset.n_points), "--overwrite"]
     if preset.state_only:
         cmd.append("--state-only")
+    if preset.cloud_only:
+        cmd.append("--cloud-only")
     if preset.noise > 0:
         cmd += ["--noise", str(preset.noise), "--noise-fraction", str(preset.noise_fraction)]
     _run(cmd, out / "datasets" / f"{task}.log")
@@ -472,10 +491,14 @@ def _head(method: str, preset: Preset) -> str:
         return "act"
     if method == "diffusion" or method == "cyclemanip_diffusion":
         return "diffusion"
-    return "regression" if "--policy.preset=cpu_state" in preset.cyclemanip else "diffusion"
+    regression = {"--policy.preset=cpu_state", "--policy.preset=cpu_cloud"}
+    return "regression" if regression & set(preset.cyclemanip) else "diffusion"
 
 
 def _obs_description(method: str, preset: Preset) -> str:
+    if preset.cloud_only:
+        return "point cloud + joints" + (" + ee-pose history" if method in (
+            "cyclemanip", "cyclemanip_no_progress", "cyclemanip_diffusion", "act_cyclemanip") else "")
     if not preset.state_only:
         return "point cloud + state" if method.startswith("cyclemanip") else "image + state"
     return "object state + joints" + (" + ee-pose history" if method in (
@@ -535,7 +558,8 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
     data = (f"{preset.demos} demonstrations per task (N = 1..8 evenly"
             + (f"; {preset.noise_fraction:.0%} of them noise-injected, sigma {preset.noise} rad" if preset.noise else "")
             + ("; state only: no rendering, the policies see the simulator's object state" if preset.state_only
-               else "") + ")")
+               else "; cloud only: the policies see the head camera's point cloud, no object state"
+               if preset.cloud_only else "") + ")")
     lines = [f"# cyclemanip bench, preset `{preset_name}`", "",
              f"{data}, {preset.steps} training steps at batch "
              f"{preset.batch_size} for every method, {preset.eval_episodes} evaluation episodes per task and method "

@@ -95,6 +95,9 @@ def _demonstrations_text(plan, stats: dict) -> str:
                      f"holding its final target were recorded.")
     if getattr(plan, "state_only", False):
         lines.append("- **State only:** simulated without rendering; there is no video and no point cloud.")
+    if getattr(plan, "cloud_only", False):
+        lines.append("- **Cloud only:** what a robot with a depth camera observes: the head camera's point cloud, "
+                     "the joints and the tcp poses; no video and no simulator object state.")
     return "\n".join(lines)
 
 
@@ -102,13 +105,18 @@ def _column_rows(plan) -> str:
     """The rows of the observation columns that this dataset has."""
     task = TASKS[plan.task]
     bodies = ", ".join(task.state_bodies)
-    rows = [f"| `observation.environment_state` | float32 ({environment_state_dim(task)}) | per key object "
-            f"({bodies}): xyz, quaternion wxyz, z-axis, xyz minus left tcp, xyz minus right tcp (simulator "
-            f"state; see the column's names) |"]
-    if not getattr(plan, "state_only", False):
-        rows += [f"| `observation.images.head` | video {plan.image_size} x {plan.image_size} | head-camera RGB |",
-                 f"| `observation.point_cloud` | float32 ({plan.n_points}, 6) | head depth camera, world-frame "
-                 f"xyz (m) + rgb in [0, 1], cropped to the workspace |"]
+    observations = plan.observations if hasattr(plan, "observations") else "all"
+    rows = []
+    if observations != "cloud":
+        rows.append(f"| `observation.environment_state` | float32 ({environment_state_dim(task)}) | per key object "
+                    f"({bodies}): xyz, quaternion wxyz, z-axis, xyz minus left tcp, xyz minus right tcp (simulator "
+                    f"state; see the column's names) |")
+    if observations == "all":
+        rows.append(f"| `observation.images.head` | video {plan.image_size} x {plan.image_size} | head-camera RGB |")
+    if observations != "state":
+        rows.append(f"| `observation.point_cloud` | float32 ({plan.n_points}, 6) | head depth camera "
+                    f"({plan.image_size} x {plan.image_size} depth), world-frame xyz (m) + rgb in [0, 1]: above the "
+                    f"table, the arms' own points removed, farthest-point sampled (gym_cyclemanip/point_cloud.py) |")
     return "\n".join(rows)
 
 
@@ -138,7 +146,8 @@ def render_description(plan, episodes: list[dict], command: str | None) -> str:
         observation_rows=_column_rows(plan),
         demonstrations=_demonstrations_text(plan, stats),
         obs_settings=("state only (no rendering)" if getattr(plan, "state_only", False)
-                      else f"image {plan.image_size} px, {plan.n_points} points"),
+                      else f"cloud only, {plan.n_points} points from {plan.image_size} px depth"
+                      if getattr(plan, "cloud_only", False) else f"image {plan.image_size} px, {plan.n_points} points"),
         object_body=task.object_body,
         example_instruction=episodes[0]["instruction"],
         command=command or f"cyclemanip generate --task {plan.task} --episodes {plan.episodes} "

@@ -2,7 +2,7 @@
 
     cyclemanip generate --task bottle_shaking --episodes 100 --cycles 1-8 --root DIR --repo-id ORG/NAME
                         [--workers 2] [--seed 0] [--push-to-hub] [--overwrite]
-                        [--state-only] [--noise SIGMA [--noise-fraction F] [--noise-rho R]] [--hold-steps 20]
+                        [--state-only | --cloud-only] [--noise SIGMA [--noise-fraction F] [--noise-rho R]] [--hold-steps 20]
                         [--shard I/K]        only the episodes i with i mod K == I (one machine's part)
     cyclemanip merge --root OUT --repo-id ORG/NAME SHARD_ROOT...  [--overwrite]
                                              join the K shards into the dataset the unsharded command writes
@@ -71,7 +71,8 @@ def _generate(args) -> int:
         try:
             plan = GenerationPlan(task=task, episodes=args.episodes, cycles=cycles, repo_id=repo_id,
                                   seed=args.seed, image_size=args.image_size, n_points=args.n_points,
-                                  state_only=args.state_only, noise_sigma=args.noise, noise_rho=args.noise_rho,
+                                  state_only=args.state_only, cloud_only=getattr(args, "cloud_only", False),
+                                  noise_sigma=args.noise, noise_rho=args.noise_rho,
                                   noise_fraction=noise_fraction, hold_steps=args.hold_steps, shard=shard)
         except ValueError as err:
             raise SystemExit(f"error: {err}") from None
@@ -110,7 +111,7 @@ def _print_stats(root: Path) -> None:
     if record.get("seconds"):
         n = len(record["episodes"])
         print(f"generated in {record['seconds']:.1f} s with {record['workers']} workers "
-              f"({n / record['seconds']:.2f} episodes/s)" + (", state only" if record.get("state_only") else ""))
+              f"({n / record['seconds']:.2f} episodes/s)" + {"state": ", state only", "cloud": ", cloud only"}.get(record.get("observations"), ", state only" if record.get("state_only") else ""))
 
 
 def _stats(args) -> int:
@@ -242,6 +243,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--state-only", action="store_true",
                    help="no rendering: no video and no point cloud, only joints, end-effector poses and "
                         "observation.environment_state (much faster, small on disk)")
+    g.add_argument("--cloud-only", action="store_true",
+                   help="what a robot with a depth camera has: the point cloud (--n-points from --image-size px "
+                        "depth), joints and end-effector poses; no video and no observation.environment_state")
     g.add_argument("--noise", type=float, default=0.0, metavar="SIGMA",
                    help="noise-injected (DART) demonstrations: execute the expert's action plus "
                         "Ornstein-Uhlenbeck/AR(1) noise on the 12 arm joints, n_t = rho n_(t-1) + "

@@ -13,7 +13,9 @@ Columns (per frame, 20 fps):
     cycle.target             int64 (1)      commanded cycles N
     cycle.progress           float32 (1)    frame index / episode length, in [0, 1)
     object.pose              float32 (7)    key object (bottle, hammer) xyz + quaternion wxyz
-A state-only dataset (`generate --state-only`) has no image and no point-cloud column.
+A state-only dataset (`generate --state-only`) has no image and no point-cloud column; a cloud-only one
+(`generate --cloud-only`) has the point cloud and no image, and no `observation.environment_state`: only what
+a robot with a depth camera has (its joints, its tcp poses, the cloud).
 The cycle.* and object.* columns are labels, not observations: LeRobot's processors pass only
 `observation.*` keys to a policy, so stock policies never see them (notes/lerobot-0.6.1.md §4).
 
@@ -34,18 +36,25 @@ VIDEO_KEY = "observation.images.head"
 LABEL_KEYS = ("cycle.count", "cycle.target", "cycle.progress", "object.pose")
 
 
-def dataset_features(task, image_size: int = 224, n_points: int = 1024, vision: bool = True) -> dict:
+OBSERVATIONS = ("all", "state", "cloud")  # what a dataset observes: everything, object state only, cloud only
+
+
+def dataset_features(task, image_size: int = 224, n_points: int = 1024, observations: str = "all") -> dict:
     """The columns of a generated dataset of `task` (name, gym id or class: it sizes environment_state);
-    `vision=False` (state-only) leaves out the video and the point cloud."""
+    `observations="state"` leaves out the video and the point cloud, `"cloud"` the video and the object state."""
+    if observations not in OBSERVATIONS:
+        raise ValueError(f"observations={observations!r}: choose one of {OBSERVATIONS}")
     feats = {
         "observation.state": {"dtype": "float32", "shape": (14,), "names": list(JOINT_NAMES)},
         "observation.ee_pose": {"dtype": "float32", "shape": (16,), "names": list(EE_NAMES)},
-        "observation.environment_state": {"dtype": "float32", "shape": (environment_state_dim(task),),
-                                          "names": environment_state_names(task)},
     }
-    if vision:
+    if observations != "cloud":
+        feats["observation.environment_state"] = {"dtype": "float32", "shape": (environment_state_dim(task),),
+                                                  "names": environment_state_names(task)}
+    if observations == "all":
         feats[VIDEO_KEY] = {"dtype": "video", "shape": (image_size, image_size, 3),
                             "names": ["height", "width", "channels"]}
+    if observations != "state":
         feats["observation.point_cloud"] = {"dtype": "float32", "shape": (n_points, 6), "names": ["points", "xyzrgb"]}
     return feats | {
         "action": {"dtype": "float32", "shape": (14,), "names": list(JOINT_NAMES)},
@@ -59,9 +68,10 @@ def dataset_features(task, image_size: int = 224, n_points: int = 1024, vision: 
 class EpisodeWriter:
     """Write recorded episodes (RecordedEpisode) into one LeRobotDataset at `root`, finalized on exit."""
 
-    def __init__(self, root: Path, repo_id: str, task, image_size: int, n_points: int, vision: bool = True):
-        self.root, self.repo_id, self.vision = Path(root), repo_id, vision
-        self.features = dataset_features(task, image_size, n_points, vision)
+    def __init__(self, root: Path, repo_id: str, task, image_size: int, n_points: int, observations: str = "all"):
+        self.root, self.repo_id = Path(root), repo_id
+        self.features = dataset_features(task, image_size, n_points, observations)
+        self.vision = VIDEO_KEY in self.features
         self._ds = None
 
     def __enter__(self) -> "EpisodeWriter":
@@ -79,7 +89,8 @@ class EpisodeWriter:
 
     def add(self, episode) -> None:
         for t in range(episode.length):
-            frame = {key: values[t] for key, values in episode.frames.items()}
+            # a recorded frame may hold more than this dataset keeps (the object state of a cloud-only one)
+            frame = {key: values[t] for key, values in episode.frames.items() if key in self.features}
             frame["task"] = episode.instruction
             self._ds.add_frame(frame)
         self._ds.save_episode()

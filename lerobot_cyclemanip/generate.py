@@ -14,6 +14,8 @@ Episode i commands N = lo + i mod (hi - lo + 1) cycles, so every N gets the same
 depends only on (--seed, i, attempt): the same command gives the same dataset with any --workers.
 
 `--state-only` simulates without rendering (env obs_type "state") and writes no video and no point cloud.
+`--cloud-only` renders depth only for the point cloud (env obs_type "point_cloud") and writes no video and no
+`observation.environment_state`: a dataset of what a robot with a depth camera observes.
 `--noise SIGMA` executes a share `--noise-fraction` of the episodes with arm-joint noise (recording.py);
 which ones is fixed by the plan (`GenerationPlan.is_noisy`), again independent of the workers. The record
 gives each episode's `noisy` flag and `attempts`, and the kept fraction of noisy and clean attempts.
@@ -51,6 +53,7 @@ class GenerationPlan:
     image_size: int = 224
     n_points: int = 1024
     state_only: bool = False  # no rendering: no video, no point cloud
+    cloud_only: bool = False  # the point cloud, no video, no object state: what a robot with a depth camera has
     noise_sigma: float = 0.0  # rad, stationary std of the arm-joint noise; 0: every episode clean
     noise_rho: float = 0.9
     noise_fraction: float = 0.0  # share of noisy episodes
@@ -69,6 +72,9 @@ class GenerationPlan:
                 raise ValueError(f"--shard {index}/{count} with --episodes {self.episodes}: K = {count} parts "
                                  f"of {self.episodes} episodes would leave parts without episodes; use at most "
                                  f"K = {self.episodes}")
+        if self.state_only and self.cloud_only:
+            raise ValueError("--state-only and --cloud-only exclude each other: the first writes no point cloud, "
+                             "the second no object state; choose one")
         if not self.noise_sigma >= 0:
             raise ValueError(f"--noise must be >= 0 (rad), got {self.noise_sigma}")
         if not 0 <= self.noise_rho < 1:
@@ -77,6 +83,11 @@ class GenerationPlan:
             raise ValueError(f"--noise-fraction must be in [0, 1], got {self.noise_fraction}")
         if self.hold_steps < 0:
             raise ValueError(f"--hold-steps must be >= 0, got {self.hold_steps}")
+
+    @property
+    def observations(self) -> str:
+        """What the dataset observes (dataset_format.OBSERVATIONS)."""
+        return "state" if self.state_only else "cloud" if self.cloud_only else "all"
 
     def episode_indices(self) -> range:
         """The indices i (in the whole dataset) of the episodes this plan writes, in order."""
@@ -104,6 +115,8 @@ class GenerationPlan:
     def to_json(self) -> dict:
         d = asdict(self)
         d["cycles"] = list(self.cycles)
+        if not self.cloud_only:
+            del d["cloud_only"]  # a plan's record is what it was before cloud-only datasets existed
         if self.shard is None:
             del d["shard"]  # an unsharded plan's record is what it was before shards existed
         else:
@@ -166,7 +179,7 @@ def _worker_init(plan: GenerationPlan) -> None:
     from gym_cyclemanip import gym_id
     from lerobot_cyclemanip.recording import make_env
 
-    _WORKER_ENV = make_env(gym_id(plan.task), plan.image_size, plan.n_points, with_vision=not plan.state_only)
+    _WORKER_ENV = make_env(gym_id(plan.task), plan.image_size, plan.n_points, plan.observations)
 
 
 def _record(args):
@@ -205,8 +218,7 @@ def generate(plan: GenerationPlan, root: Path, workers: int = 2, overwrite: bool
     episodes = []
     jobs = [(plan, i) for i in plan.episode_indices()]
     ctx = mp.get_context("spawn")
-    writer = EpisodeWriter(data_dir, plan.repo_id, plan.task, plan.image_size, plan.n_points,
-                           vision=not plan.state_only)
+    writer = EpisodeWriter(data_dir, plan.repo_id, plan.task, plan.image_size, plan.n_points, plan.observations)
     desc = plan.task if plan.shard is None else f"{plan.task} {plan.shard[0]}/{plan.shard[1]}"
     with tqdm(total=len(jobs), desc=desc, unit="ep", disable=not show_progress,
               file=sys.stderr) as bar, writer:
@@ -222,7 +234,7 @@ def generate(plan: GenerationPlan, root: Path, workers: int = 2, overwrite: bool
              if plan.noise_sigma > 0 else None)
     record = {"generator": "lerobot_cyclemanip.generate", "plan": plan.to_json(), "command": command,
               "seconds": round(time.time() - started, 1), "workers": workers,
-              "state_only": plan.state_only, "hold_steps": plan.hold_steps, "noise": noise,
+              "state_only": plan.state_only, "observations": plan.observations, "hold_steps": plan.hold_steps, "noise": noise,
               "kept_fraction": kept_fractions(episodes), "episodes": episodes}
     (data_dir / "meta" / "cyclemanip.json").write_text(json.dumps(record, indent=1))
     write_card(data_dir, plan, episodes, command)

@@ -92,9 +92,11 @@ class RecordedEpisode:
         return len(self.skipped) + 1
 
 
-def make_env(task_gym_id: str, image_size: int, n_points: int, with_vision: bool = True) -> gym.Env:
-    return gym.make(task_gym_id, obs_type="all" if with_vision else "state", image_size=image_size,
-                    n_points=n_points)
+ENV_OBS_TYPE = {"all": "all", "state": "state", "cloud": "point_cloud"}  # a dataset's observations -> the env's
+
+
+def make_env(task_gym_id: str, image_size: int, n_points: int, observations: str = "all") -> gym.Env:
+    return gym.make(task_gym_id, obs_type=ENV_OBS_TYPE[observations], image_size=image_size, n_points=n_points)
 
 
 def record_expert_episode(env: gym.Env, index: int, target_cycles: int, base_seed: int,

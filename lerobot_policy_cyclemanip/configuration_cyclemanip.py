@@ -14,6 +14,8 @@ sizes documented in `CPU_PRESET` for training on a laptop-class CPU.
     lerobot-train --policy.type=cyclemanip --policy.use_history=false        # DP3-like baseline
     lerobot-train --policy.type=cyclemanip --policy.preset=cpu_state ...     # CPU scale: object state in,
                                                                              # regression head (docs/policy.md)
+    lerobot-train --policy.type=cyclemanip --policy.preset=cpu_cloud ...     # CPU scale from what a robot has:
+                                                                             # point clouds, no object state
 """
 
 from __future__ import annotations
@@ -71,7 +73,22 @@ CPU_STATE_PRESET = {
     "optimizer_lr": 3e-4,
     "optimizer_weight_decay": 1e-4,
 }
-PRESETS = {"cpu": CPU_PRESET, "cpu_state": CPU_STATE_PRESET}
+# The CPU-scale preset of what a robot has (issue 27): CPU_STATE_PRESET's head, relative actions, temporal ensembling,
+# EMA and history sizes, with the head camera's point cloud (gym_cyclemanip/point_cloud.py: above the table, the arms'
+# points removed, farthest-point sampled) as the high-overhead input instead of the simulator's object state.
+# The DP3 encoder at 32-64-128 without its per-point LayerNorm on 128 points and K_high = 4 clouds per decision
+# (binary: frame 0 and the midpoint of the episode so far; exponential: the current frame and the one before): DP3's 64-128-256 with
+# LayerNorm on 6 clouds of 128 points cost 0.72 s of encoder per step at batch 64 on one core, this 0.07 s.
+CPU_CLOUD_PRESET = {
+    **{k: v for k, v in CPU_STATE_PRESET.items() if k not in ("high_overhead_key", "lowdim_feature_dim")},
+    "high_overhead_key": "observation.point_cloud",
+    "num_points": 128,
+    "point_mlp_dims": (32, 64, 128),
+    "point_norm": False,
+    "point_feature_dim": 64,
+    "n_high_frames": 4,
+}
+PRESETS = {"cpu": CPU_PRESET, "cpu_state": CPU_STATE_PRESET, "cpu_cloud": CPU_CLOUD_PRESET}
 
 
 def _cli_fields() -> set[str]:
@@ -107,6 +124,8 @@ class CycleManipConfig(DiffusionConfig):
     num_points: int = 1024  # points per cloud used (the first N: stored clouds are in random order)
     use_pc_color: bool = False  # xyz only, as the authors' final configs
     point_feature_dim: int = 128  # DP3 encoder output per frame
+    point_mlp_dims: tuple[int, ...] = (64, 128, 256)  # the per-point MLP's widths (DP3's)
+    point_norm: bool = True  # LayerNorm after each per-point layer (DP3's)
     lowdim_feature_dim: int = 64  # per-frame MLP output when the high-overhead key is a 1-D low-dim key
     history_patch: int = 5  # frames per Transformer token (Conv1d kernel = stride)
     history_d_model: int = 64
@@ -149,7 +168,7 @@ class CycleManipConfig(DiffusionConfig):
     dataset_root: str | None = None
     dataset_repo_id: str | None = None
 
-    preset: str | None = None  # "cpu": the small sizes of CPU_PRESET; "cpu_state": CPU_STATE_PRESET
+    preset: str | None = None  # "cpu": CPU_PRESET's small sizes; "cpu_state" / "cpu_cloud": CPU_STATE_PRESET / CPU_CLOUD_PRESET
     preset_applied: str | None = None  # set when a preset was applied, so a saved config is not re-applied
 
     # ---- LeRobot diffusion fields whose defaults differ here (the paper's values) -------------------

@@ -2,6 +2,7 @@
 
 * `PointCloudEncoder`: DP3's encoder: a shared per-point MLP 3 -> 64 -> 128 -> 256 (LayerNorm + ReLU after
   each layer), max-pooled over points, then Linear -> out + LayerNorm. One feature per sampled frame.
+  The widths and the per-point LayerNorm are options (`point_mlp_dims`, `point_norm`).
 * `DenseHistoryEncoder`: ALL past low-dim differences, most recent first, cut into tokens of `patch` frames
   by a strided Conv1d, a CLS token and learned positional embeddings (position = lag), a small Transformer
   encoder; the global feature is read at CLS. A token counts when it holds at least one real frame, so even
@@ -18,18 +19,22 @@ import torch
 from torch import Tensor, nn
 
 
-def _mlp_ln(dims: list[int]) -> nn.Sequential:
+def _mlp_ln(dims: list[int], norm: bool = True) -> nn.Sequential:
     layers: list[nn.Module] = []
     for a, b in zip(dims[:-1], dims[1:], strict=True):
-        layers += [nn.Linear(a, b), nn.LayerNorm(b), nn.ReLU()]
+        layers += [nn.Linear(a, b), *([nn.LayerNorm(b)] if norm else []), nn.ReLU()]
     return nn.Sequential(*layers)
 
 
 class PointCloudEncoder(nn.Module):
-    def __init__(self, in_channels: int = 3, out_dim: int = 128):
+    """DP3's encoder by default; `widths` and `norm` make it cheaper (the cpu_cloud preset: 32-64-128 without the
+    per-point LayerNorm, which was half of the encoder's time at batch 64 on one core)."""
+
+    def __init__(self, in_channels: int = 3, out_dim: int = 128, widths: tuple[int, ...] = (64, 128, 256),
+                 norm: bool = True):
         super().__init__()
-        self.point_mlp = _mlp_ln([in_channels, 64, 128, 256])
-        self.out = nn.Sequential(nn.Linear(256, out_dim), nn.LayerNorm(out_dim))
+        self.point_mlp = _mlp_ln([in_channels, *widths], norm)
+        self.out = nn.Sequential(nn.Linear(widths[-1], out_dim), nn.LayerNorm(out_dim))
         self.out_dim = out_dim
 
     def forward(self, points: Tensor) -> Tensor:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import importlib.util
 import re
 from pathlib import Path
+from typing import ClassVar
 
 import torch
 
@@ -69,11 +70,20 @@ def _minilm_dir() -> Path:
 def _load(encoder: str, model: str):
     key = (encoder, model)
     if key not in _MODELS:
-        from transformers import AutoModel, AutoTokenizer
+        from transformers import AutoTokenizer
 
         if encoder == "minilm":
+            from transformers import BertModel
+
+            class _MiniLM(BertModel):
+                # The wheel's checkpoint still stores the `embeddings.position_ids` buffer that newer BertModels
+                # no longer save, so transformers prints a "BertModel LOAD REPORT ... UNEXPECTED" table on every
+                # load (e.g. in `cyclemanip demo`, `lerobot-eval`). Ignoring exactly that key drops the table;
+                # any other missing/unexpected/mismatched key is still reported.
+                _keys_to_ignore_on_load_unexpected: ClassVar[list[str]] = [r"^embeddings\.position_ids$"]
+
             path = _minilm_dir()
-            _MODELS[key] = (AutoTokenizer.from_pretrained(path), AutoModel.from_pretrained(path).eval())
+            _MODELS[key] = (AutoTokenizer.from_pretrained(path), _MiniLM.from_pretrained(path).eval())
         elif encoder == "clip":
             from transformers import CLIPTextModelWithProjection
 

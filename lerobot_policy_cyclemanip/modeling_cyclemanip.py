@@ -53,7 +53,7 @@ from lerobot_policy_cyclemanip.encoders import (
     pose_differences_recent_first,
 )
 from lerobot_policy_cyclemanip.history_store import pose_difference_std, relative_action_stats
-from lerobot_policy_cyclemanip.processor_cyclemanip import PROGRESS_LABEL, pad_key
+from lerobot_policy_cyclemanip.processor_cyclemanip import PROGRESS_LABEL, frames_key, pad_key
 from lerobot_policy_cyclemanip.weight_average import warmed_decay
 
 
@@ -75,7 +75,7 @@ class CycleManipModel(nn.Module):
             self.register_buffer("high_std", torch.ones(dim))
         else:
             channels = 6 if c.use_pc_color else 3
-            self.high_encoder = PointCloudEncoder(channels, c.point_feature_dim)
+            self.high_encoder = PointCloudEncoder(channels, c.point_feature_dim, tuple(c.point_mlp_dims), c.point_norm)
             high_dim = c.point_feature_dim
             # Per-channel range of the clouds, from the dataset stats (set by the policy; saved with it).
             self.register_buffer("points_low", -torch.ones(channels))
@@ -317,7 +317,7 @@ class CycleManipPolicy(PreTrainedPolicy):
         if self.training and self.ema_model is not None:
             self._update_ema()  # follows the weights of the previous optimizer step
         model = self.model
-        cond, f_lh = self._condition(model, model.encode_high(batch[c.high_overhead_key]), batch)
+        cond, f_lh = self._condition(model, self._encode_batch_high(model, batch), batch)
         target = model.actions_to_model(batch[ACTION], batch[c.recent_key][:, -1])
         head_loss = model.head_loss(cond, target, batch.get("action_is_pad"))
         loss = c.diffusion_loss_weight * head_loss
@@ -336,7 +336,7 @@ class CycleManipPolicy(PreTrainedPolicy):
     def predict_action_chunk(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """(B, n_action_steps, action_dim) from a batch in the training layout (histories attached)."""
         c, net = self.config, self._net()
-        cond, _ = self._condition(net, net.encode_high(batch[c.high_overhead_key]), batch)
+        cond, _ = self._condition(net, self._encode_batch_high(net, batch), batch)
         chunk = net.actions_from_model(net.predict_chunk(cond, noise), batch[c.recent_key][:, -1])
         return chunk[:, : c.n_action_steps]
 
@@ -352,6 +352,13 @@ class CycleManipPolicy(PreTrainedPolicy):
         probs = net.progress_head(f_lh).softmax(-1)
         centres = (torch.arange(c.progress_bins, device=probs.device) + 0.5) / c.progress_bins
         return probs @ centres
+
+    def _encode_batch_high(self, net: CycleManipModel, batch: dict) -> Tensor:
+        """(B, K, F) features of a training-layout batch's high-overhead frames: (B, K, ...) frames, or a batch's
+        distinct clouds with the index of each sample's K frames among them (`frames_key`)."""
+        feats = net.encode_high(batch[self.config.high_overhead_key])
+        which = batch.get(frames_key(self.config.high_overhead_key))
+        return feats if which is None else feats[which.to(feats.device).long()]
 
     def _remember(self, batch: dict[str, Tensor]) -> None:
         c, ep = self.config, self._episode

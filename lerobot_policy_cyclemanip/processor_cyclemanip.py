@@ -12,7 +12,9 @@ holds the current frame of every key plus each sample's global `index`; the step
                                                     with `<history_key>_is_pad` (B, L)
     recent_key         (B, D)        -> (B, R, D)   the last R frames, oldest first
     high_overhead_key  (B, N, C), (B, C, H, W) or (B, D)
-                                     -> (B, K, ...) the K frames `history_indices(t, K)` of the sample's episode
+                                     -> (B, K, ...) the K frames `history_indices(t, K)` of the sample's episode;
+                                        a cloud key -> (U, N, C), the batch's U distinct clouds, with
+                                        `<key>_frames` (B, K) saying which, so the model encodes each once
     action             (B, A)        -> (B, H, A)   the next H = horizon actions, with `action_is_pad` (B, H)
 and adds `progress_label` (B,), floor(10 (c + 1) / T). It runs in the training process after the
 DataLoader, so it works with any `--num_workers`, and it is stateless (its config names the dataset), so
@@ -44,6 +46,11 @@ PROGRESS_LABEL = "progress_label"
 
 def pad_key(key: str) -> str:
     return f"{key}_is_pad"
+
+
+def frames_key(key: str) -> str:
+    """The (B, K) index into a batch's distinct clouds: which of them each sample's K history frames are."""
+    return f"{key}_frames"
 
 
 @ProcessorStepRegistry.register(name="cyclemanip_history")
@@ -116,8 +123,10 @@ class CycleManipHistoryStep(ProcessorStep):
                 obs[self.high_overhead_key] = self._video.frames(rows, store)
             elif self.high_is_lowdim:
                 obs[self.high_overhead_key] = torch.from_numpy(store.columns[self.high_overhead_key][rows])
-            else:
-                obs[self.high_overhead_key] = torch.from_numpy(store.points[rows])
+            else:  # early in an episode its K frames repeat (t = 1: all frame 0); encode each cloud once
+                distinct, which = np.unique(rows, return_inverse=True)
+                obs[self.high_overhead_key] = torch.from_numpy(store.points[distinct])
+                comp[frames_key(self.high_overhead_key)] = torch.from_numpy(which.reshape(rows.shape))
         comp[PROGRESS_LABEL] = torch.from_numpy(store.progress(index, self.progress_bins))
         new = dict(transition)
         if self.horizon > 0:

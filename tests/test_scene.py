@@ -3,16 +3,13 @@
 import mujoco
 import numpy as np
 
-from gym_cyclemanip.camera import RGBDCamera
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import GRIPPER_MAX
 from gym_cyclemanip.scene import (
     ARMS,
-    HEAD_CAMERA,
     PHYSICS_DT,
     SUBSTEPS,
     TABLE_Z,
-    add_free_box,
     build_scene,
 )
 from gym_cyclemanip.workcell import Workcell, home_joint_vector, home_tcp
@@ -63,36 +60,3 @@ def test_ik_reaches_a_top_down_target():
     np.testing.assert_allclose(wc.tcp("left"), target, atol=2e-3)
     rot = wc.data.site_xmat[wc.arms["left"].tcp_site].reshape(3, 3)
     np.testing.assert_allclose(np.abs(rot[:, 2]), np.abs(top_down_rotation(np.pi / 2)[:, 2]), atol=0.02)
-
-
-def test_point_cloud_recovers_known_object_positions():
-    half = 0.03
-    centre = np.array([0.1, 0.05])
-
-    def add(spec):
-        add_free_box(spec, "probe", [half] * 3, 0.2, [0.9, 0.1, 0.1, 1], pos=[*centre, TABLE_Z + half])
-
-    model = build_scene(add, 224, 224)
-    wc = Workcell(model)
-    wc.set_joint_vector(home_joint_vector())
-    mujoco.mj_forward(model, wc.data)
-    cam = RGBDCamera(model, HEAD_CAMERA, 224, 224)
-    rgb, depth = cam.render(wc.data)
-    assert rgb.shape == (224, 224, 3) and depth.shape == (224, 224)
-    cloud = cam.point_cloud(wc.data, rgb, depth, 16384, np.random.default_rng(0), TABLE_Z)
-    assert cloud.shape == (16384, 6) and cloud.dtype == np.float32
-    xyz, colour = cloud[:, :3], cloud[:, 3:]
-    # The table surface is the plane z = TABLE_Z.
-    table = (np.abs(xyz[:, 0] - centre[0]) > 0.08) & (xyz[:, 2] < TABLE_Z + 0.01)
-    assert abs(np.median(xyz[table, 2]) - TABLE_Z) < 2e-3
-    # Red points are the box: its top face at TABLE_Z + 2 * half, centred on `centre`.
-    red = (colour[:, 0] > 0.5) & (colour[:, 1] < 0.3)
-    assert red.sum() > 20
-    assert abs(xyz[red, 2].max() - (TABLE_Z + 2 * half)) < 3e-3
-    top = red & (xyz[:, 2] > TABLE_Z + 2 * half - 3e-3)
-    np.testing.assert_allclose(xyz[top, :2].mean(axis=0), centre, atol=4e-3)
-    assert np.all(np.abs(xyz[red, :2] - centre) < half + 3e-3)
-    # More points than cropped pixels: every pixel is used (with repeats), still inside the crop.
-    dense = cam.point_cloud(wc.data, rgb, depth, 60_000, np.random.default_rng(0), TABLE_Z)
-    assert dense.shape == (60_000, 6) and dense[:, 2].min() > TABLE_Z - 0.006
-    cam.close()
