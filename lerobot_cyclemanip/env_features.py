@@ -7,6 +7,7 @@ from __future__ import annotations
 from gym_cyclemanip.environment_state import environment_state_dim
 
 DEFAULT_TASK = "BottleShaking-v0"  # --env.task when none is given
+DEFAULT_OBS_TYPE = "all"  # --env.obs_type when none is given
 
 # The env's observation keys -> LeRobot's batch keys (LeRobot's fixed mapping: agent_pos -> observation.state,
 # pixels/head -> observation.images.head, any other key k -> observation.k).

@@ -141,11 +141,12 @@ def _refuse_a_policy_that_does_not_fit(args: list[str]) -> None:
     policy = _flag(args, "--policy.path")
     if policy is None or not Path(policy).is_dir():
         return  # a Hub id, or no policy: lerobot-eval says what is wrong
-    from lerobot_cyclemanip.env_features import DEFAULT_TASK
+    from lerobot_cyclemanip.env_features import DEFAULT_OBS_TYPE, DEFAULT_TASK
     from lerobot_cyclemanip.policy_fit import misfit
 
     try:
-        problem = misfit(Path(policy), _flag(args, "--env.task") or DEFAULT_TASK)
+        problem = misfit(Path(policy), _flag(args, "--env.task") or DEFAULT_TASK,
+                         _flag(args, "--env.obs_type") or DEFAULT_OBS_TYPE)
     except (ValueError, FileNotFoundError) as err:  # an unknown task, a folder that is no checkpoint
         raise SystemExit(f"error: {err}") from None
     if problem:

@@ -22,7 +22,7 @@ from lerobot.envs.configs import EnvConfig
 # this module, which is what makes `gym_cyclemanip/<task>` known inside them.
 import gym_cyclemanip  # noqa: F401
 from gym_cyclemanip.episode_limits import TRAINED_MAX_CYCLES, episode_limit, extrapolation_refusal, task_class
-from lerobot_cyclemanip.env_features import DEFAULT_TASK, FEATURES_MAP, observation_shapes
+from lerobot_cyclemanip.env_features import DEFAULT_OBS_TYPE, DEFAULT_TASK, FEATURES_MAP, observation_shapes
 
 
 @EnvConfig.register_subclass("cyclemanip")
@@ -30,7 +30,7 @@ from lerobot_cyclemanip.env_features import DEFAULT_TASK, FEATURES_MAP, observat
 class CycleManipEnvConfig(EnvConfig):
     task: str | None = DEFAULT_TASK  # a gym id without the package prefix
     fps: int = 20  # the envs' control rate
-    obs_type: str = "all"  # state | pixels | point_cloud | all (see gym_cyclemanip.env)
+    obs_type: str = DEFAULT_OBS_TYPE  # state | pixels | point_cloud | all (see gym_cyclemanip.env)
     image_size: int = 224  # head-camera width = height
     n_points: int = 1024  # points in the cloud
     episode_length: int | None = None  # None: the task's registered max_episode_steps

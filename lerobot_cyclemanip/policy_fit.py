@@ -5,8 +5,9 @@ must match the size of tensor b (16)`), after the envs were built. `cyclemanip e
 refuses with what the checkpoint reads, what the env gives, the task the checkpoint was trained on and the
 shipped checkpoint to use instead. The 1-D inputs are compared (joints, end-effector poses, object state: that
 each exists and has the checkpoint's size), and, for the object state, the task (each task lays out its own
-bodies). Images and clouds are not: a policy's config lists every feature of its dataset, including those
-it does not read (the point-cloud cyclemanip lists the head camera), and policies resize and sample those.
+bodies). Images and clouds are checked only for being there, and only those a `cyclemanip` policy reads (its
+high-overhead key): a policy's config lists every feature of its dataset, including those it does not read (the
+point-cloud cyclemanip of an all-observation dataset lists the head camera), and policies resize and sample them.
 """
 
 from __future__ import annotations
@@ -43,15 +44,28 @@ def trained_task(policy_dir: Path) -> str | None:
     return max(named, key=len) if named else None
 
 
-def misfit(policy_dir: Path, env_task_id: str) -> str | None:
-    """None when the policy's inputs fit the env of `env_task_id` ("BlockHammering-v0"), else a message naming
-    each difference and what to run."""
+def read_high_dim_inputs(policy_dir: Path) -> list[str]:
+    """The image / cloud keys a checkpoint certainly reads: a cyclemanip policy's high-overhead key."""
+    config = json.loads((Path(policy_dir) / "config.json").read_text())
+    key = config.get("high_overhead_key") if config.get("type") == "cyclemanip" else None
+    return [key] if key and len(policy_inputs(policy_dir).get(key, ())) > 1 else []
+
+
+def misfit(policy_dir: Path, env_task_id: str, obs_type: str = "state") -> str | None:
+    """None when the policy's inputs fit the env of `env_task_id` ("BlockHammering-v0") with observations
+    `obs_type`, else a message naming each difference and what to run."""
     from gym_cyclemanip.environment_state import environment_state_names
     from gym_cyclemanip.episode_limits import task_class
-    from lerobot_cyclemanip.env_features import policy_shapes
+    from lerobot_cyclemanip.env_features import FEATURES_MAP, policy_shapes
 
-    wanted, given = policy_inputs(policy_dir), policy_shapes(env_task_id)
+    wanted, given = policy_inputs(policy_dir), policy_shapes(env_task_id, obs_type, 1, 1)
     problems = []
+    for key in read_high_dim_inputs(policy_dir):
+        if key not in given:
+            env_key = next((k for k, v in FEATURES_MAP.items() if v == key), key)
+            problems.append(f"  {key}: the policy reads it, the env's --env.obs_type={obs_type} gives none "
+                            f"(an obs_type with {env_key!r}: " + ("point_cloud or all" if env_key == "point_cloud"
+                                                                  else "pixels or all") + ")")
     for key, shape in wanted.items():
         if len(shape) != 1:
             continue  # images and clouds: a config lists every dataset feature, not only those its policy reads
@@ -71,9 +85,13 @@ def misfit(policy_dir: Path, env_task_id: str) -> str | None:
     lines = [f"--policy.path={policy_dir}" + (f" (trained on {task})" if task else "") +
              f" does not fit --env.task={env_task_id}:", *problems]
     advice = []
+    missing_views = [k for k in read_high_dim_inputs(policy_dir) if k not in given]
+    if missing_views:
+        view = "point_cloud" if "observation.point_cloud" in missing_views else "pixels"
+        advice.append(f"pass --env.obs_type={view}")
     if task and task != env_task:
         advice.append(f"evaluate it on --env.task={task_class(task).gym_id}")
-    shipped = _shipped_checkpoint(env_task)
+    shipped = None if missing_views else _shipped_checkpoint(env_task)
     if shipped is not None and shipped.resolve() != Path(policy_dir).resolve():
         advice.append(f"evaluate --policy.path={shipped} on {env_task_id}")
     if advice:

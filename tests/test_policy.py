@@ -50,9 +50,13 @@ def test_history_step_attaches_each_samples_own_history(dataset):
     picks = [starts[1], starts[2] + 57, ends[3] - 1]
     batch = pre(collate(ds, picks))
     hist, pad = batch["observation.ee_pose"], batch["observation.ee_pose_is_pad"]
-    clouds = batch["observation.point_cloud"]
+    # the batch's distinct clouds, and which of them each sample's 6 history frames are (each encoded once)
+    distinct, which = batch["observation.point_cloud"], batch["observation.point_cloud_frames"]
+    assert which.shape == (3, 6) and distinct.shape[1:] == (64, 3)
+    assert len(torch.unique(distinct.reshape(len(distinct), -1), dim=0)) == len(distinct)  # no cloud twice
+    assert len(distinct) < 3 * 6  # the episode start's 6 frames are all frame 0: one cloud
+    clouds = distinct[which]
     assert hist.shape[:2] == pad.shape and hist.shape[1] == ends[3] - starts[3]
-    assert clouds.shape == (3, 6, 64, 3)
     for b, idx in enumerate(picks):
         ep = max(i for i, s in enumerate(starts) if s <= idx)
         c = idx - starts[ep]
