@@ -71,6 +71,7 @@ class Preset:
     act_cyclemanip: list[str] = field(default_factory=list)
     state_only: bool = False  # datasets without video or point cloud; policies see the object state instead
     cloud_only: bool = False  # datasets of what a robot has: the point cloud, no video and no object state
+    async_envs: bool | None = None  # evaluation envs in worker processes; None: when they render (not state only)
     noise: float = 0.0  # > 0: part of the demonstrations are noise-injected (cyclemanip generate --noise)
     noise_fraction: float = 1.0  # ...this share of them
     parallel: int = 1  # trainings (each followed by its evaluation) run at the same time
@@ -161,6 +162,14 @@ PRESETS = {
                          "--policy.dim_feedforward=64", "--policy.n_encoder_layers=1", *_ACT_OPTIMIZER,
                          *_horizon_schedule(8, lr=3e-4, warmup=1)],
                     act_cyclemanip=_ACT_CYCLEMANIP_OPTIONS),
+    # The cloud preset's pipeline at toy sizes (cloud-only data from 64 px depth, cpu_cloud): a check, no results.
+    "smoke_cloud": Preset(demos=4, steps=4, batch_size=4, eval_episodes=2, save_freq=4, episode_length=30,
+                          image_size=64, n_points=64, cloud_only=True, noise=0.02, noise_fraction=0.5, parallel=2,
+                          threads=1, async_envs=False, extrapolate_episodes=2,
+                          cyclemanip=["--policy.preset=cpu_cloud", "--policy.num_points=32", "--policy.fusion_dim=32",
+                                      "--policy.regression_hidden=32", "--policy.history_d_model=16",
+                                      "--policy.history_ff=32", "--policy.scheduler_warmup_steps=1",
+                                      "--policy.scheduler_horizon_steps=8"]),
     # Issue 11 (notes/learning-in-sim.md): state-only data (object state, no rendering), half of it
     # noise-injected, the `cpu_state` cyclemanip (regression head, relative actions, temporal ensembling, EMA);
     # every method the same data, steps and batch; two trainings at a time on one thread each. Sizes: the
@@ -336,12 +345,13 @@ def _eval_run(task: str, ckpt: Path, ev: Path, log: Path, preset: Preset, episod
     ev.parent.mkdir(parents=True, exist_ok=True)
     print(f"[bench] {label} ({episodes} episodes from seed {seed}" + (f", N = {cycles}" if cycles != "1-8" else "")
           + (f", ensemble coefficient {coeff:g}" if coeff is not None else "") + ")", flush=True)
-    # State-only envs step in ~1 ms: worker processes would cost more than they save.
+    # State-only envs step in ~1 ms: worker processes would cost more than they save (as for 2 tiny episodes).
+    async_envs = not preset.state_only if preset.async_envs is None else preset.async_envs
     flags = [f"--policy.path={ckpt}", f"--env.task={gym_id(task).split('/', 1)[1]}",
              f"--env.obs_type={preset.obs_type}", f"--env.image_size={preset.image_size}",
              f"--env.n_points={preset.n_points}", f"--env.cycles={cycles}", f"--eval.n_episodes={episodes}",
              f"--eval.batch_size={min(preset.eval_batch, episodes)}",
-             f"--eval.use_async_envs={str(not preset.state_only).lower()}",
+             f"--eval.use_async_envs={str(async_envs).lower()}",
              f"--policy.device={device}", f"--seed={seed}", f"--output_dir={ev}"]
     if coeff is not None:
         flags.append(f"--policy.temporal_ensemble_coeff={coeff}")

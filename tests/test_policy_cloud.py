@@ -1,7 +1,9 @@
-"""The point-cloud path a robot can run (issue 27): `cyclemanip generate --cloud-only` writes a dataset of what a
-robot with a depth camera has (no video, no simulator object state) that LeRobot loads; `lerobot-train
---policy.type=cyclemanip --policy.preset=cpu_cloud` trains on it; `lerobot-eval` and `cyclemanip eval` run the
-checkpoint on the env's point-cloud observations."""
+"""The point-cloud path a robot can run (issue 27), driven the way a user runs it: `cyclemanip bench --preset
+smoke_cloud` generates a cloud-only dataset (what a robot with a depth camera has: no video, no simulator object
+state) with `cyclemanip generate --cloud-only`, trains `--policy.preset=cpu_cloud` with `lerobot-train`, and
+evaluates it with `cyclemanip eval` on the env's point-cloud observations; the checkpoint then runs in the stock
+`lerobot-eval`, and a cloud policy on an env without clouds is refused before anything runs. It asserts nothing
+about success rates."""
 
 import json
 import os
@@ -22,29 +24,30 @@ def refused(*cmd):
                           env=dict(os.environ, MUJOCO_GL="egl", HF_HUB_OFFLINE="1"))
     assert proc.returncode != 0, proc.stdout[-2000:]
     return proc
-REPO = "local/cloud_only"
-TINY = ["--policy.type=cyclemanip", "--policy.preset=cpu_cloud", "--policy.fusion_dim=32",
-        "--policy.regression_hidden=32", "--policy.history_d_model=16", "--policy.history_ff=32",
-        "--policy.num_points=32", "--policy.scheduler_warmup_steps=1", "--policy.push_to_hub=false",
-        "--policy.device=cpu"]
 
 
 @pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("cloud_only") / "dataset"
-    out = run(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 2, "--cycles", "1-2",
-              "--workers", 2, "--cloud-only", "--image-size", 64, "--n-points", 64, "--noise", 0.02,
-              "--noise-fraction", 0.5, "--root", root, "--repo-id", REPO)
-    return root, out.stdout
+def bench(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cloud_bench") / "bench"
+    proc = run(BIN / "cyclemanip", "bench", "--tasks", "bottle_shaking", "--methods", "cyclemanip", "--preset",
+               "smoke_cloud", "--out", out, timeout=1200)
+    return out, proc.stdout
 
 
-def test_cloud_only_dataset_has_what_a_robot_has(dataset):
+def test_the_cloud_bench_trains_and_evaluates_from_clouds_only(bench):
+    out, stdout = bench
+    rows = json.loads((out / "results.json").read_text())
+    assert [(r["task"], r["method"]) for r in rows] == [("bottle_shaking", "cyclemanip")]
+    row = rows[0]
+    assert row["preset"] == "smoke_cloud" and row["obs"] == "point cloud + joints + ee-pose history"
+    assert row["head"] == "regression" and row["episodes"] == 2 and sum(row["outcomes"].values()) == 2
+    assert "cloud only" in (out / "results.md").read_text()
+    # the dataset: what a robot has, and LeRobot loads it
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    root, stdout = dataset
-    assert "cloud only" in stdout
-    ds = LeRobotDataset(REPO, root=root)
-    assert ds.meta.total_episodes == 2
+    root = out / "datasets" / "bottle_shaking"
+    ds = LeRobotDataset("local/bench_bottle_shaking", root=root)
+    assert ds.meta.total_episodes == 4
     observed = {k for k in ds.meta.features if k.startswith("observation.")}
     assert observed == {"observation.state", "observation.ee_pose", "observation.point_cloud"}
     assert not ds.meta.video_keys and not (root / "videos").exists()
@@ -53,29 +56,23 @@ def test_cloud_only_dataset_has_what_a_robot_has(dataset):
     record = json.loads((root / "meta" / "cyclemanip.json").read_text())
     assert record["observations"] == "cloud" and record["plan"]["cloud_only"] is True
     assert "Cloud only" in (root / "README.md").read_text()
-    # the two kinds of dataset exclude each other, with an error that says why
-    both = refused(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 1, "--state-only",
-                   "--cloud-only", "--root", root.parent / "both", "--repo-id", "local/both")
-    assert "exclude each other" in both.stderr
-    assert not (root.parent / "both").exists()
-
-
-def test_cpu_cloud_trains_with_lerobot_train_and_runs_in_lerobot_eval(dataset, tmp_path):
-    root, _ = dataset
-    out = tmp_path / "train"
-    run(BIN / "lerobot-train", *TINY, f"--dataset.repo_id={REPO}", f"--dataset.root={root}", f"--output_dir={out}",
-        "--batch_size=8", "--steps=3", "--save_freq=3", "--log_freq=1", "--num_workers=0")
-    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    # the policy: the cloud preset, no object state among its inputs, the encoder scaled by the clouds (the crop's
+    # z range, not a default of -1..1)
+    ckpt = out / "train" / "bottle_shaking" / "cyclemanip" / "checkpoints" / "000004" / "pretrained_model"
     cfg = json.loads((ckpt / "config.json").read_text())
     assert cfg["preset_applied"] == "cpu_cloud" and cfg["high_overhead_key"] == "observation.point_cloud"
-    assert cfg["num_points"] == 32 and cfg["n_high_frames"] == 4 and cfg["head"] == "regression"
+    assert cfg["num_points"] == 32 and cfg["n_high_frames"] == 4 and cfg["point_mlp_dims"] == [32, 64, 128]
     assert "observation.environment_state" not in cfg["input_features"]
-    # the encoder's scale comes from the clouds: the crop's z range, not a default of -1..1
     from safetensors.torch import load_file
 
     weights = load_file(ckpt / "model.safetensors")
     low, high = weights["model.points_low"].numpy(), weights["model.points_high"].numpy()
     assert low.shape == (3,) and 0.76 < low[2] < high[2] < 1.6
+
+
+def test_the_cloud_checkpoint_runs_in_lerobot_eval_and_is_refused_without_clouds(bench, tmp_path):
+    out, _ = bench
+    ckpt = out / "train" / "bottle_shaking" / "cyclemanip" / "checkpoints" / "000004" / "pretrained_model"
     ev = tmp_path / "eval"
     run(BIN / "lerobot-eval", f"--policy.path={ckpt}", "--env.type=cyclemanip", "--env.task=BottleShaking-v0",
         "--env.obs_type=point_cloud", "--env.image_size=64", "--env.n_points=64", "--env.episode_length=15",
@@ -83,10 +80,12 @@ def test_cpu_cloud_trains_with_lerobot_train_and_runs_in_lerobot_eval(dataset, t
         f"--output_dir={ev}")
     info = json.loads((ev / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 2 and np.isfinite(info["overall"]["avg_sum_reward"])
-    # cyclemanip eval checks the checkpoint's inputs against the env's first: a cloud policy on a state-only env
-    # is refused before anything runs
     state_env = refused(BIN / "cyclemanip", "eval", f"--policy.path={ckpt}", "--env.task=BottleShaking-v0",
                         "--env.obs_type=state", "--eval.n_episodes=1", f"--output_dir={tmp_path / 'refused'}")
     assert "observation.point_cloud: the policy reads it" in state_env.stderr
     assert "pass --env.obs_type=point_cloud" in state_env.stderr and "Nothing was run" in state_env.stderr
     assert not (tmp_path / "refused").exists()
+    # the two kinds of dataset exclude each other, with an error that says why, and nothing is written
+    both = refused(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 1, "--state-only",
+                   "--cloud-only", "--root", tmp_path / "both", "--repo-id", "local/both")
+    assert "exclude each other" in both.stderr and not (tmp_path / "both").exists()
