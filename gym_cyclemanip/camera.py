@@ -89,12 +89,12 @@ class RGBDCamera:
         return pose
 
     def point_cloud(self, data: mujoco.MjData, rgb: np.ndarray, depth: np.ndarray, spec: CloudSpec,
-                    rng: np.random.Generator, exclude=None) -> np.ndarray:
-        """The world-frame (n_points, channels) cloud of a rendered frame (point_cloud.depth_to_cloud). A frame
-        with nothing left in the crop (an arm hiding everything) gives an all-zero cloud rather than an error:
-        an episode must go on."""
-        return depth_to_cloud(depth, self.intrinsics, self.cam_to_world(data), spec, rng, rgb=rgb,
-                              exclude=exclude, empty="zeros")
+                    rng: np.random.Generator, exclude=None, cam_to_world: np.ndarray | None = None) -> np.ndarray:
+        """The world-frame (n_points, channels) cloud of a rendered frame (point_cloud.depth_to_cloud), unprojected
+        with the camera's true pose or with `cam_to_world` (a calibration's). A frame with nothing left in the
+        crop (an arm hiding everything) gives an all-zero cloud rather than an error: an episode must go on."""
+        pose = self.cam_to_world(data) if cam_to_world is None else cam_to_world
+        return depth_to_cloud(depth, self.intrinsics, pose, spec, rng, rgb=rgb, exclude=exclude, empty="zeros")
 
     def close(self) -> None:
         if self._gl is not None:

@@ -7,7 +7,9 @@ Observations (selected by `obs_type`, like gym-aloha):
     "point_cloud":  + point_cloud: (n_points, 6) float32, world-frame xyz (m) and rgb in [0, 1], from the head
                     camera's depth by the shared function (point_cloud.py): cropped above the table, the
                     arms' own points removed by their kinematics (cloud_remove_robot), a 5 mm voxel grid
-                    (cloud_voxel) and farthest-point sampling (cloud_sampling="fps", or "uniform")
+                    (cloud_voxel) and farthest-point sampling (cloud_sampling="fps", or "uniform");
+                    depth_noise=True makes the depth a real camera's (depth_noise.py): range-dependent noise,
+                    missing pixels at edges, a calibration error of a few mm and a degree per episode
     "all":          pixels and point_cloud
 Every obs_type has agent_pos, ee_pose and environment_state; environment_state_dim(task) gives its size.
 Action: 14-D absolute joint targets [left joint1..6, left gripper, right joint1..6, right gripper],
@@ -27,6 +29,7 @@ from gymnasium import spaces
 
 from gym_cyclemanip.camera import RGBDCamera
 from gym_cyclemanip.counting import CycleReport
+from gym_cyclemanip.depth_noise import DepthNoise
 from gym_cyclemanip.environment_state import environment_state, environment_state_dim
 from gym_cyclemanip.instructions import make_instruction
 from gym_cyclemanip.piper import GRIPPER_MAX
@@ -44,7 +47,7 @@ class CycleManipEnv(gym.Env):
     def __init__(self, task: str, obs_type: str = "state", render_mode: str | None = "rgb_array",
                  image_size: int | tuple[int, int] = 224, n_points: int = 1024, min_cycles: int = 1,
                  max_cycles: int = 8, cloud_sampling: str = "fps", cloud_voxel: float | None = 0.005,
-                 cloud_remove_robot: bool = True):
+                 cloud_remove_robot: bool = True, depth_noise: bool = False):
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
         if obs_type not in OBS_TYPES:
@@ -59,6 +62,8 @@ class CycleManipEnv(gym.Env):
         self.cloud_spec = CloudSpec(n_points=n_points, voxel=cloud_voxel, sampling=cloud_sampling)
         self.cloud_remove_robot = cloud_remove_robot
         self._robot_mask: RobotMask | None = None
+        self.depth_noise = DepthNoise() if depth_noise else None
+        self._calibration: np.ndarray | None = None
         self.min_cycles, self.max_cycles = min_cycles, max_cycles
         self.joint_names, self.ee_names = JOINT_NAMES, EE_NAMES
 
@@ -114,6 +119,9 @@ class CycleManipEnv(gym.Env):
         self.wc.set_joint_vector(home_joint_vector())
         self.cyclic_task.bind(self.wc)
         self._pc_rng = np.random.default_rng(rng.integers(2**63))
+        if self.depth_noise is not None:  # drawn only then, so that a noise-free episode's seed means what it did
+            self._noise_rng = np.random.default_rng(rng.integers(2**63))
+            self._calibration = None  # the episode's calibration error, drawn at its first frame
         self.task_description = make_instruction(self.cyclic_task.templates, self.target_cycles, rng,
                                                  self.cyclic_task.side)
         self._done = False
@@ -171,7 +179,13 @@ class CycleManipEnv(gym.Env):
         if self.obs_type in ("point_cloud", "all"):
             data = self.wc.data
             exclude = (lambda xyz: self._robot_mask(xyz, data)) if self._robot_mask is not None else None
-            obs["point_cloud"] = self._cam().point_cloud(data, rgb, depth, self.cloud_spec, self._pc_rng, exclude)
+            pose = None
+            if self.depth_noise is not None:
+                if self._calibration is None:
+                    self._calibration = self.depth_noise.calibration(self._cam().cam_to_world(data), self._noise_rng)
+                depth, pose = self.depth_noise.frame(depth, self._noise_rng), self._calibration
+            obs["point_cloud"] = self._cam().point_cloud(data, rgb, depth, self.cloud_spec, self._pc_rng, exclude,
+                                                         cam_to_world=pose)
         return obs
 
     def _info(self) -> dict:

@@ -33,6 +33,7 @@ class CycleManipEnvConfig(EnvConfig):
     obs_type: str = DEFAULT_OBS_TYPE  # state | pixels | point_cloud | all (see gym_cyclemanip.env)
     image_size: int = 224  # head-camera width = height
     n_points: int = 1024  # points in the cloud
+    depth_noise: bool = False  # a real camera's depth errors and a calibration error (gym_cyclemanip/depth_noise.py)
     episode_length: int | None = None  # None: the task's registered max_episode_steps
     render_mode: str = "rgb_array"
     cycles: str | None = None  # e.g. "1-8": evaluation seed s commands N = 1 + s mod 8 (even coverage);
@@ -85,6 +86,8 @@ class CycleManipEnvConfig(EnvConfig):
     def gym_kwargs(self) -> dict:
         kwargs = {"obs_type": self.obs_type, "render_mode": self.render_mode, "image_size": self.image_size,
                   "n_points": self.n_points}
+        if self.depth_noise:  # only when asked: older gym_cyclemanip envs have no such option
+            kwargs["depth_noise"] = True
         if self.episode_length is not None:
             kwargs["max_episode_steps"] = self.episode_length
         elif self.cycles:

@@ -82,8 +82,17 @@ def _load(encoder: str, model: str):
                 # any other missing/unexpected/mismatched key is still reported.
                 _keys_to_ignore_on_load_unexpected: ClassVar[list[str]] = [r"^embeddings\.position_ids$"]
 
+            from transformers.utils import logging as hf_logging
+
             path = _minilm_dir()
-            _MODELS[key] = (AutoTokenizer.from_pretrained(path), _MiniLM.from_pretrained(path).eval())
+            # A 103-tensor local file loads in milliseconds; its "Loading weights" bar is noise in every eval log.
+            bars = hf_logging.is_progress_bar_enabled()
+            hf_logging.disable_progress_bar()
+            try:
+                _MODELS[key] = (AutoTokenizer.from_pretrained(path), _MiniLM.from_pretrained(path).eval())
+            finally:
+                if bars:
+                    hf_logging.enable_progress_bar()
         elif encoder == "clip":
             from transformers import CLIPTextModelWithProjection
 

@@ -137,8 +137,8 @@ def test_renders_headless_even_if_mujoco_was_imported_first():
     code = ("import mujoco, gymnasium as gym, gym_cyclemanip\n"
             "env = gym.make('gym_cyclemanip/BottleShaking-v0', obs_type='point_cloud', image_size=64)\n"
             "obs, _ = env.reset(seed=0)\n"
-            "print(env.render().shape, round(float(obs['point_cloud'][:, 2].min()), 2))\n")
+            "print(env.render().shape, bool(obs['point_cloud'][:, 2].min() > 0.76))\n")  # a rendered cloud, above the table
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "(64, 64, 3) 0.75" in out.stdout
+    assert "(64, 64, 3) True" in out.stdout

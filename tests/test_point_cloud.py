@@ -159,3 +159,37 @@ def test_the_env_cloud_is_the_shared_function_of_its_own_frame():
     assert on_objects.all()
     env.close()
     again.close()
+
+
+def test_a_camera_that_is_not_perfect():
+    clean = gym.make(gym_cyclemanip.gym_id("bottle_shaking"), obs_type="point_cloud", image_size=SIZE, n_points=128)
+    noisy = gym.make(gym_cyclemanip.gym_id("bottle_shaking"), obs_type="point_cloud", image_size=SIZE, n_points=128,
+                     depth_noise=True)
+    a, _ = clean.reset(seed=5, options={"target_cycles": 2})
+    b, _ = noisy.reset(seed=5, options={"target_cycles": 2})
+    np.testing.assert_array_equal(a["agent_pos"], b["agent_pos"])  # the same episode, only the camera differs
+    assert b["point_cloud"].shape == (128, 6) and not np.array_equal(a["point_cloud"], b["point_cloud"])
+    # not a different scene: the clouds' centres agree to within 4 cm (a degree of calibration error moves a point
+    # a metre away by 1.7 cm)
+    assert np.linalg.norm(a["point_cloud"][:, :3].mean(0) - b["point_cloud"][:, :3].mean(0)) < 0.04
+    base = noisy.unwrapped
+    cam, data = base._cam(), base.wc.data
+    _, depth = cam.render(data)
+    frame = base.depth_noise.frame(depth, np.random.default_rng(0))
+    lost = frame == 0
+    assert 0.002 < lost.mean() < 0.1  # pixels go missing, mostly at edges
+    near = (~lost) & (depth < 2.0)
+    error = frame[near] - depth[near]
+    assert 0.0005 < error.std() < 0.01 and abs(error.mean()) < 0.001
+    far = near & (depth > 1.3)
+    close = near & (depth < 1.0)
+    assert np.abs(frame[far] - depth[far]).mean() > np.abs(frame[close] - depth[close]).mean()  # grows with range
+    # the calibration error is fixed for the episode: a few mm and about a degree
+    pose, wrong = cam.cam_to_world(data), base._calibration
+    assert 0 < np.abs(wrong[:3, 3] - pose[:3, 3]).max() <= 0.003
+    angle = np.degrees(np.arccos(np.clip((np.trace(wrong[:3, :3].T @ pose[:3, :3]) - 1) / 2, -1, 1)))
+    assert angle <= 1.0 + 1e-6
+    noisy.step(base.wc.joint_vector())
+    assert base._calibration is wrong
+    clean.close()
+    noisy.close()
