@@ -162,7 +162,9 @@ def decide(marks: np.ndarray | None, detector: list[int] | None, target: int | N
 
 
 def annotate(root: Path, task: str | None = None, source: str = "auto", output: Path | None = None,
-             repo_id: str = "local/annotated") -> list[EpisodeDecision]:
+             repo_id: str = "local/annotated", calibration: Path | None = None) -> list[EpisodeDecision]:
+    """`calibration`: the depth camera's calibration file (depth_cloud.py), kept with the dataset (an RGB-D
+    recording trains the cloud policy with it); a dataset's earlier one is kept when none is given."""
     root = Path(root)
     if source not in SOURCES:
         raise AnnotationError(f"unknown --source {source!r}; choose one of {SOURCES}")
@@ -177,6 +179,22 @@ def annotate(root: Path, task: str | None = None, source: str = "auto", output: 
 
     ds = LeRobotDataset(repo_id, root=root)
     feats = ds.meta.features
+    camera = None
+    if calibration is not None:
+        from lerobot_cyclemanip.depth_cloud import CalibrationError, CameraCalibration
+
+        depth_keys = [k for k, f in feats.items() if (f.get("info") or {}).get("is_depth_map")]
+        if not depth_keys:
+            raise AnnotationError(f"--calibration {calibration}: {root} has no depth video to calibrate (record "
+                                  "with a depth camera: use_depth, or --robot.depth=true on the twin)")
+        try:
+            camera = CameraCalibration.load(calibration)
+        except CalibrationError as err:
+            raise AnnotationError(str(err)) from None
+        depth = feats[depth_keys[0]]["shape"]
+        if (camera.intrinsics.height, camera.intrinsics.width) != tuple(depth[:2]):
+            raise AnnotationError(f"--calibration {calibration} is for {camera.intrinsics.width}x"
+                                  f"{camera.intrinsics.height} frames; {depth_keys[0]} is {depth[1]}x{depth[0]}")
     action_names = list(feats["action"]["names"])
     state_names = list(feats.get("observation.state", {}).get("names") or [])
     has_marks = CYCLE_MARKS in action_names
@@ -253,6 +271,12 @@ def annotate(root: Path, task: str | None = None, source: str = "auto", output: 
     _recompute_stats(work, [*add, "action"])
     (work / "meta" / "cyclemanip_annotation.json").write_text(json.dumps(
         {"task": task, "source": source, "episodes": [asdict(d) for d in decisions]}, indent=2))
+    from lerobot_cyclemanip.depth_cloud import CALIBRATION_FILE
+
+    if camera is not None:
+        camera.save(work / CALIBRATION_FILE)
+    elif (root / CALIBRATION_FILE).exists():  # LeRobot's rewrite keeps only its own metadata
+        shutil.copy(root / CALIBRATION_FILE, work / CALIBRATION_FILE)
     _replace(work, final)
     return decisions
 

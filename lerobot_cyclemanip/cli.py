@@ -172,7 +172,8 @@ def _annotate(args) -> int:
 
     try:
         decisions = annotate(Path(args.dataset), task=args.task, source=args.source,
-                             output=Path(args.output) if args.output else None)
+                             output=Path(args.output) if args.output else None,
+                             calibration=Path(args.calibration) if args.calibration else None)
     except (AnnotationError, FileNotFoundError) as err:
         raise SystemExit(f"error: {err}") from None
     print(format_decisions(decisions))
@@ -305,6 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--source", default="auto", choices=("auto", "marks", "detector"),
                    help="auto: cycle-key marks, repaired from the trajectory where they disagree with it")
     a.add_argument("--output", help="write the annotated dataset here instead of replacing it")
+    a.add_argument("--calibration", help="the depth camera's calibration file (intrinsics, pose in the robot base "
+                                         "frame; docs/robots.md), kept with the dataset for training from depth")
     a.set_defaults(func=_annotate)
 
     y = sub.add_parser("deploy", help="run a trained policy in closed loop on a robot (LeRobot-style flags: "

@@ -1,8 +1,9 @@
 """The end of `cyclemanip demo`: a policy trained with this package, in closed loop, on a seed it never saw.
 
-The repository ships the `cpu` bench preset's cyclemanip checkpoints (checkpoints/README.md says how they were
-trained). This runs one of them on a fresh seed through the real `cyclemanip eval` (= lerobot-eval plus the
-cycle report) and `cyclemanip viz`, and leaves in OUT:
+The repository ships cyclemanip checkpoints (checkpoints/README.md says how they were trained): `cloud/<task>`,
+which read the head camera's point cloud (what a robot with a depth camera has) and which the demo prefers, and
+`cpu/<task>`, which read the simulator's object state. This runs one of them on a fresh seed through the real
+`cyclemanip eval` (= lerobot-eval plus the cycle report) and `cyclemanip viz`, and leaves in OUT:
 
     policy_eval/videos/.../eval_episode_0.mp4   the head camera: the arm does the task N times and stops
     policy_eval/cycle_reports.jsonl             the evaluator's report (counted vs commanded, end condition)
@@ -19,16 +20,30 @@ import sys
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
-CHECKPOINTS = REPO_ROOT / "checkpoints" / "cpu"
+CHECKPOINTS = REPO_ROOT / "checkpoints"
+KINDS = ("cloud", "cpu")  # point clouds first: the policy a robot could run
 
 
-def checkpoint(task: str) -> Path:
-    path = CHECKPOINTS / task
-    if not (path / "model.safetensors").exists():
-        have = sorted(p.name for p in CHECKPOINTS.iterdir()) if CHECKPOINTS.exists() else []
-        raise FileNotFoundError(f"no trained checkpoint for {task!r} in {CHECKPOINTS} (have: {have or 'none'}); "
-                                "the checkpoints ship with the git repository, not with the PyPI package")
-    return path
+def checkpoint(task: str, kind: str | None = None) -> Path:
+    """The shipped checkpoint of `task`: the cloud one where there is one, else the object-state one."""
+    for k in [kind] if kind else KINDS:
+        path = CHECKPOINTS / k / task
+        if (path / "model.safetensors").exists():
+            return path
+    have = sorted(f"{p.parent.name}/{p.name}" for p in CHECKPOINTS.glob("*/*") if (p / "model.safetensors").exists())
+    raise FileNotFoundError(f"no trained checkpoint for {task!r} in {CHECKPOINTS} (have: {', '.join(have) or 'none'}); "
+                            "the checkpoints ship with the git repository, not with the PyPI package")
+
+
+def env_settings(ckpt: Path) -> dict:
+    """The env a checkpoint runs in: its observation type, and for clouds the camera size and points it was
+    trained with (its config records both)."""
+    config = json.loads((Path(ckpt) / "config.json").read_text())
+    cloud = config.get("input_features", {}).get("observation.point_cloud")
+    if config.get("high_overhead_key") == "observation.point_cloud" and cloud is not None:
+        return {"obs_type": "point_cloud", "image_size": int(config.get("camera_size") or 128),
+                "n_points": int(cloud["shape"][0])}
+    return {"obs_type": "state"}
 
 
 def run_showcase(task: str, seed: int, out: Path) -> dict:
@@ -45,8 +60,9 @@ def run_showcase(task: str, seed: int, out: Path) -> dict:
         shutil.rmtree(ev)  # the demo's own output folder: a rerun replaces it
     bin_dir = Path(sys.executable).parent
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), HF_HUB_OFFLINE="1")
+    env_flags = [f"--env.{k}={v}" for k, v in env_settings(ckpt).items()]
     subprocess.run([str(bin_dir / "cyclemanip"), "eval", f"--policy.path={ckpt}",
-                    f"--env.task={gym_id(task).split('/', 1)[1]}", "--env.obs_type=state", "--eval.n_episodes=1",
+                    f"--env.task={gym_id(task).split('/', 1)[1]}", *env_flags, "--eval.n_episodes=1",
                     "--eval.batch_size=1", "--eval.use_async_envs=false", "--policy.device=cpu", f"--seed={seed}",
                     f"--output_dir={ev}"], check=True, env=env, stdout=subprocess.DEVNULL)
     rrd = out / "policy_episode.rrd"
@@ -55,7 +71,9 @@ def run_showcase(task: str, seed: int, out: Path) -> dict:
     report = json.loads((ev / "cycle_reports.jsonl").read_text().splitlines()[0])
     videos = sorted(ev.rglob("*.mp4"))
     verdict = "success" if report["success"] else f"failed: {report['failure']}"
-    print(f"\nthe shipped cyclemanip policy on {task}, seed {seed} (never seen in training): commanded "
+    reads = "point clouds" if env_settings(ckpt)["obs_type"] == "point_cloud" else "the simulator's object state"
+    print(f"\nthe shipped cyclemanip policy ({ckpt.relative_to(REPO_ROOT) if ckpt.is_relative_to(REPO_ROOT) else ckpt}, "
+          f"reading {reads}) on {task}, seed {seed} (never seen in training): commanded "
           f"{report['target_cycles']}, counted {report['counted_cycles']}, end condition "
           f"{'met' if report['end_condition_met'] else 'not met'} after {report['steps']} steps: {verdict}")
     print(f"  video:  {videos[0] if videos else '(none written)'}")

@@ -82,7 +82,8 @@ def evaluation_episode(policy_path: Path, task: str, seed: int, save: str | None
     policy.eval()
     pre, post = make_pre_post_processors(cfg, pretrained_path=str(policy_path),
                                          preprocessor_overrides={"device_processor": {"device": "cpu"}})
-    image_size = next((f.shape[-1] for k, f in cfg.input_features.items() if k.startswith("observation.images")), 224)
+    image_size = getattr(cfg, "camera_size", None) or next(
+        (f.shape[-1] for k, f in cfg.input_features.items() if k.startswith("observation.images")), 224)
     n_points = next((f.shape[0] for k, f in cfg.input_features.items() if k == "observation.point_cloud"), 1024)
     env = CycleEvalRecorder(gym.make(gym_cyclemanip.gym_id(task), obs_type="all", image_size=image_size,
                                      n_points=n_points), cycles=(1, 8))

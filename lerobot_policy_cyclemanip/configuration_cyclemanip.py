@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import MISSING, dataclass, field, fields
 
-from lerobot.configs import FeatureType, NormalizationMode, PreTrainedConfig
+from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
 
 from lerobot_cyclemanip.history_sampling import STRATEGIES
@@ -111,6 +111,10 @@ class CycleManipConfig(DiffusionConfig):
     high_overhead_key: str = "observation.point_cloud"
     history_key: str = "observation.ee_pose"  # dense history: ALL past differences of this low-dim key
     recent_key: str = "observation.state"  # local feature: an MLP on its last `n_recent` frames
+    # A depth video of the dataset (a recorded RGB-D dataset: "observation.images.head_depth"): the clouds of
+    # high_overhead_key are made from it with the dataset's camera calibration (lerobot_cyclemanip/depth_cloud.py),
+    # in training and wherever the policy meets depth instead of clouds. None: the dataset has the clouds.
+    depth_key: str | None = None
 
     # ---- cost-aware history sampling (paper §3, "Effective Historical Perception") -----------------
     use_history: bool = True  # False: a short window only, no low-dim history, no progress head (DP3-like)
@@ -167,6 +171,9 @@ class CycleManipConfig(DiffusionConfig):
     # lerobot-train gives the metadata to the policy but not to the processor factory, which reads it here.
     dataset_root: str | None = None
     dataset_repo_id: str | None = None
+    # The head camera's resolution (px) the training clouds or images were made at, recorded from the dataset so
+    # that an env or a twin can be built to match (cyclemanip viz, demo, the twin bench); None: unknown.
+    camera_size: int | None = None
 
     preset: str | None = None  # "cpu": CPU_PRESET's small sizes; "cpu_state" / "cpu_cloud": CPU_STATE_PRESET / CPU_CLOUD_PRESET
     preset_applied: str | None = None  # set when a preset was applied, so a saved config is not re-applied
@@ -274,6 +281,13 @@ class CycleManipConfig(DiffusionConfig):
         if self.normalization_mapping.get("STATE", NormalizationMode.IDENTITY) is not NormalizationMode.IDENTITY:
             raise ValueError("normalization_mapping['STATE'] must be IDENTITY for the cyclemanip policy: it scales "
                              "its low-dim inputs itself (see the comment on normalization_mapping)")
+        if self.depth_key is not None:
+            if self.depth_key not in self.input_features:
+                raise ValueError(f"depth_key={self.depth_key!r} is not among the dataset's input features "
+                                 f"{sorted(self.input_features)}; it names the depth video the clouds come from")
+            if self.high_overhead_key not in self.input_features:  # made from depth by the preprocessor
+                self.input_features[self.high_overhead_key] = PolicyFeature(type=FeatureType.STATE,
+                                                                            shape=(self.num_points, 6))
         needed = {"recent_key": self.recent_key, "high_overhead_key": self.high_overhead_key}
         if self.use_history:
             needed["history_key"] = self.history_key

@@ -57,6 +57,18 @@ from lerobot_policy_cyclemanip.processor_cyclemanip import PROGRESS_LABEL, frame
 from lerobot_policy_cyclemanip.weight_average import warmed_decay
 
 
+def _camera_size(dataset_meta) -> int | None:
+    """The head camera's side in px of a dataset: its generation plan's, else its first camera feature's."""
+    import json
+    from pathlib import Path
+
+    record = Path(dataset_meta.root) / "meta" / "cyclemanip.json"
+    if record.exists():
+        return int(json.loads(record.read_text())["plan"]["image_size"])
+    shapes = [f["shape"] for k, f in dataset_meta.features.items() if k.startswith("observation.images.")]
+    return int(shapes[0][0]) if shapes else None
+
+
 class CycleManipModel(nn.Module):
     """Encoders, fusion, progress head and the diffusion head; knows nothing about episodes."""
 
@@ -246,6 +258,8 @@ class CycleManipPolicy(PreTrainedPolicy):
             # make_policy runs before make_pre_post_processors in lerobot-train and only the policy gets the
             # metadata; the history step of the preprocessor finds the dataset through the config.
             config.dataset_root, config.dataset_repo_id = str(dataset_meta.root), dataset_meta.repo_id
+            if config.camera_size is None and not config.uses_lowdim_history:
+                config.camera_size = _camera_size(dataset_meta)
         self.model = CycleManipModel(config)
         self._set_scales(dataset_stats, dataset_meta)
         self.ema_model = None
@@ -269,6 +283,15 @@ class CycleManipPolicy(PreTrainedPolicy):
             m.high_mean.copy_(torch.as_tensor(np.asarray(st["mean"]), dtype=torch.float32).reshape(-1))
             # a constant entry (a quaternion component that never changes) must not blow up
             m.high_std.copy_(torch.as_tensor(np.asarray(st["std"]), dtype=torch.float32).reshape(-1).clamp_min(1e-3))
+        elif not c.uses_image_history and not c.uses_lowdim_history and c.depth_key is not None \
+                and not (dataset_stats and c.high_overhead_key in dataset_stats):
+            # clouds made from depth have no dataset statistics: the crop box bounds them
+            from gym_cyclemanip.point_cloud import WORKCELL_CROP
+
+            n = m.points_low.shape[0]
+            box = torch.tensor(WORKCELL_CROP, dtype=torch.float32)
+            m.points_low.copy_(torch.cat([box[:, 0], torch.zeros(3)])[:n])
+            m.points_high.copy_(torch.cat([box[:, 1], torch.ones(3)])[:n])
         elif not c.uses_image_history and not c.uses_lowdim_history and dataset_stats \
                 and c.high_overhead_key in dataset_stats:
             low, high = (np.asarray(dataset_stats[c.high_overhead_key][k], dtype=np.float32) for k in ("min", "max"))

@@ -74,6 +74,7 @@ class CycleManipHistoryStep(ProcessorStep):
     point_channels: int = 3
     progress_bins: int = 10
     horizon: int = 0  # > 0: also attach the action chunk (the config asks the loader for the current frame only)
+    depth_key: str | None = None  # the clouds are made from this depth video (recorded RGB-D datasets)
 
     def __post_init__(self):
         self._store: EpisodeHistoryStore | None = None
@@ -89,14 +90,21 @@ class CycleManipHistoryStep(ProcessorStep):
                    high_sampling=config.high_sampling, max_history=config.max_history,
                    n_recent=config.n_recent, num_points=config.num_points,
                    point_channels=6 if config.use_pc_color else 3, progress_bins=config.progress_bins,
-                   horizon=config.horizon)
+                   horizon=config.horizon, depth_key=config.depth_key)
 
     def store(self) -> EpisodeHistoryStore:
         if self._store is None:
+            from_depth = self.depth_key is not None
             self._store = EpisodeHistoryStore(
                 self.dataset_root, self.history_key, self.recent_key if self.n_recent > 0 else None,
-                None if self.high_is_image else self.high_overhead_key, self.num_points, self.point_channels,
-                ACTION if self.horizon > 0 else None, high_is_lowdim=self.high_is_lowdim)
+                None if self.high_is_image or from_depth else self.high_overhead_key, self.num_points,
+                self.point_channels, ACTION if self.horizon > 0 else None, high_is_lowdim=self.high_is_lowdim)
+            if from_depth:  # every frame's cloud, made once from the depth video
+                from lerobot_cyclemanip.depth_cloud import clouds_from_depth_video
+
+                clouds = clouds_from_depth_video(self.dataset_root, self.repo_id or "local/dataset",
+                                                 depth_cloud_step(self.dataset_root, self.depth_key, self.num_points))
+                self._store.points = np.ascontiguousarray(clouds[:, :, : self.point_channels])
             if self.high_is_image:
                 self._video = VideoHistory(self.dataset_root, self.repo_id or "local/dataset",
                                            self.high_overhead_key)
@@ -146,12 +154,26 @@ class CycleManipHistoryStep(ProcessorStep):
         return features  # per-frame features are unchanged; only a time axis is added in training
 
 
+def depth_cloud_step(root, depth_key: str, n_points: int):
+    """The depth -> cloud step of a recorded RGB-D dataset: its camera calibration, its colour video of the same
+    camera if it has one (`<camera>` for `<camera>_depth`)."""
+    from lerobot_cyclemanip.depth_cloud import DepthToCloudStep, dataset_calibration
+
+    color = depth_key[: -len("_depth")] if depth_key.endswith("_depth") else None
+    return DepthToCloudStep(calibration=dataset_calibration(root).to_dict(), depth_key=depth_key, color_key=color,
+                            n_points=n_points, depth_unit="mm")
+
+
 def make_cyclemanip_pre_post_processors(config: CycleManipConfig, dataset_stats=None, dataset_meta=None):
     steps = make_default_policy_processor_steps(config, dataset_stats)
     root = getattr(dataset_meta, "root", None) or config.dataset_root
     repo_id = getattr(dataset_meta, "repo_id", None) or config.dataset_repo_id
     history = CycleManipHistoryStep.from_policy_config(config, dataset_root=root, repo_id=repo_id)
+    # With depth_key, depth frames become clouds where the policy meets them outside training (in training the
+    # history step has put the clouds in already; the depth step leaves a batch with clouds alone).
+    depth = [depth_cloud_step(root, config.depth_key, config.num_points)] if config.depth_key and root else []
     return make_policy_processor_pipelines(
-        input_steps=[steps.rename_observations, steps.add_batch_dim, history, steps.to_device, steps.normalize],
+        input_steps=[steps.rename_observations, steps.add_batch_dim, history, *depth, steps.to_device,
+                     steps.normalize],
         output_steps=[steps.unnormalize, steps.to_cpu],
     )

@@ -39,8 +39,9 @@ BIN = Path(sys.executable).parent
 # docs/testing.md; a module not listed runs after these, in file order.
 RUN_FIRST = ["test_bench.py", "test_shard_merge.py", "test_scaling_bench.py", "test_experts.py",
              "test_robots_sim.py", "test_generate.py", "test_policy.py", "test_multiprocess_train.py",
-             "test_policy_act_cyclemanip.py", "test_demo.py", "test_robots_gello.py", "test_eval_slices.py",
-             "test_policy_state.py", "test_generate_noise.py"]
+             "test_robots_depth.py", "test_policy_cloud.py", "test_policy_act_cyclemanip.py", "test_demo.py",
+             "test_robots_gello.py", "test_eval_slices.py", "test_policy_state.py", "test_generate_noise.py",
+             "test_depth_cloud.py"]
 
 
 def pytest_collection_modifyitems(config, items):

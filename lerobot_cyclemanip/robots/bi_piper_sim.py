@@ -1,7 +1,8 @@
 """`bi_piper_sim`: the bimanual Piper follower with a gym_cyclemanip MuJoCo scene as its hardware.
 
 Same features as `bi_piper_follower` (`left_joint_1.pos` .. `right_gripper.pos`, radians and jaw travel in
-metres, plus the `head` camera as (H, W, 3)), so everything LeRobot does with the real arms
+metres, plus the `head` camera as (H, W, 3), and with `depth=true` its depth `head_depth` as (H, W, 1) uint16
+millimetres, as LeRobot's robots report a RealSense with use_depth), so everything LeRobot does with the real arms
 (lerobot-record, -teleoperate, -replay, -rollout) runs headless on it. The scene is the world: it
 keeps its objects, physics and cycle evaluator between commands; who resets it between episodes is the
 operator's business (`gello_sim` does it when lerobot-record announces a new episode, as a person would).
@@ -10,8 +11,11 @@ operator's business (`gello_sim` does it when lerobot-record announces a new epi
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import numpy as np
+from lerobot.cameras import CameraConfig
+from lerobot.cameras.camera import Camera
 from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceNotConnectedError
 
@@ -31,14 +35,59 @@ SCENES: dict[str, BiPiperSim] = {}
 MAX_ATTEMPTS = 10
 
 
-class SimHeadCamera:
-    """The scene's head camera, standing where LeRobot expects `robot.cameras[name]`."""
+@dataclass
+class SimHeadCameraConfig(CameraConfig):
+    """The twin's head camera (not a `--robot.cameras` type: the scene renders it)."""
 
-    def __init__(self, robot: BiPiperSim, size: int):
-        self.robot, self.width, self.height, self.fps = robot, size, size, 20
+    use_depth: bool = False
+
+
+class SimHeadCamera(Camera):
+    """The scene's head camera behind LeRobot's camera interface, where LeRobot expects `robot.cameras[name]`:
+    colour from `read()`, and with `use_depth` depth from `read_depth()` (uint16 mm, as a RealSense gives it),
+    drawn by the env's renderer with the env camera's intrinsics and pose (`calibration()`)."""
+
+    def __init__(self, robot: BiPiperSim, size: int, use_depth: bool = False):
+        super().__init__(SimHeadCameraConfig(fps=20, width=size, height=size, use_depth=use_depth))
+        self.robot, self.use_depth = robot, use_depth
+
+    @property
+    def is_connected(self) -> bool:
+        return self.robot.is_connected
+
+    @staticmethod
+    def find_cameras() -> list[dict]:
+        return [{"name": "head", "type": "bi_piper_sim"}]
+
+    def connect(self, warmup: bool = True) -> None:
+        """Nothing to open: the robot's scene renders the frames."""
+
+    def disconnect(self) -> None:
+        """Nothing to close (the robot closes its scene)."""
 
     def read(self) -> np.ndarray:
         return self.robot.last_obs["pixels"]["head"]
+
+    def async_read(self, timeout_ms: float = 200) -> np.ndarray:
+        return self.read()
+
+    def read_depth(self) -> np.ndarray:
+        if not self.use_depth:
+            raise RuntimeError("the twin's head camera was made without depth; pass --robot.depth=true")
+        return self.robot.last_depth
+
+    def async_read_depth(self, timeout_ms: float = 200) -> np.ndarray:
+        return self.read_depth()
+
+    def read_latest_depth(self, max_age_ms: int = 500) -> np.ndarray:
+        return self.read_depth()
+
+    def calibration(self):
+        """The exact calibration of the scene's camera (what a hand-eye calibration estimates on a real rig)."""
+        from lerobot_cyclemanip.depth_cloud import CameraCalibration
+
+        cam = self.robot.env._cam()
+        return CameraCalibration("head", cam.intrinsics, cam.cam_to_world(self.robot.env.wc.data))
 
 
 class BiPiperSim(Robot):
@@ -55,7 +104,9 @@ class BiPiperSim(Robot):
         self.steps_in_episode = 0
         self.cycle_reports: list[dict] = []  # the evaluator's report of every finished scene episode
         self._commands = 0
-        self.cameras = {"head": SimHeadCamera(self, config.image_size)} if config.image_size else {}
+        self.last_depth: np.ndarray | None = None  # (H, W, 1) uint16 mm, with config.depth
+        self.cameras = ({"head": SimHeadCamera(self, config.image_size, config.depth)} if config.image_size
+                        else {})
 
     # ---- features ----------------------------------------------------------------------------
     @property
@@ -63,6 +114,8 @@ class BiPiperSim(Robot):
         feats = {**joint_features("left_"), **joint_features("right_")}
         if self.config.image_size:
             feats["head"] = (self.config.image_size, self.config.image_size, 3)
+        if self.config.depth:
+            feats["head_depth"] = (self.config.image_size, self.config.image_size, 1)
         return feats
 
     @property
@@ -88,13 +141,17 @@ class BiPiperSim(Robot):
             env_id = gym_id(self.config.task)
         except ValueError as err:
             raise ValueError(f"--robot.task: {err}") from None
-        obs_type = "pixels" if self.config.image_size else "state"
+        # With depth the robot renders RGB-D itself (one pass), so the env renders nothing of its own.
+        obs_type = "state" if self.config.depth or not self.config.image_size else "pixels"
         size = self.config.image_size or 64
         self.env = gym.make(env_id, obs_type=obs_type, image_size=size).unwrapped
         self._commands = 0
         self.episode = -1
         self.reset_scene(plan_expert=False)
         SCENES[self.id or self.name] = self
+        if self.config.depth_calibration:
+            path = self.cameras["head"].calibration().save(self.config.depth_calibration)
+            logger.info(f"{self}: the head camera's calibration written to {path}")
         logger.info(f"{self} connected: {self.config.task}, N={self.config.target_cycles}")
 
     @property
@@ -130,7 +187,9 @@ class BiPiperSim(Robot):
         for attempt in range(MAX_ATTEMPTS):
             seed = episode_seed(self.config.seed, self.episode, attempt)
             self.last_obs, _ = self.env.reset(seed=seed, options={"target_cycles": self.config.target_cycles})
+            self._render_rgbd()
             self.steps_in_episode = 0
+            self.episode_done = False  # the task's end condition has held (the env terminated)
             if not plan_expert:
                 return None
             try:
@@ -160,6 +219,16 @@ class BiPiperSim(Robot):
             raise DeviceNotConnectedError(f"{self}: simulated hardware lost after {self._commands} commands "
                                           f"(fail_after_steps={self.config.fail_after_steps})")
 
+    def _render_rgbd(self) -> None:
+        """With depth: the head camera's colour and depth of the scene as it is now (one render pass)."""
+        if not self.config.depth:
+            return
+        rgb, depth = self.env._cam().render(self.env.wc.data)
+        self.last_obs["pixels"] = {"head": rgb}
+        # uint16 millimetres like a RealSense: 0 = no reading (beyond its range), as the real camera reports
+        mm = np.round(depth * 1000.0)
+        self.last_depth = np.where((mm > 0) & (mm < 65535), mm, 0).astype(np.uint16)[..., None]
+
     def joint_vector(self) -> np.ndarray:
         return np.asarray(self.last_obs["agent_pos"], dtype=float)
 
@@ -169,6 +238,8 @@ class BiPiperSim(Robot):
         obs = {name: float(v) for name, v in zip(self.names, q)}
         if self.config.image_size:
             obs["head"] = self.last_obs["pixels"]["head"]
+        if self.config.depth:
+            obs["head_depth"] = self.last_depth
         return obs
 
     def send_action(self, action: dict) -> dict:
@@ -181,7 +252,9 @@ class BiPiperSim(Robot):
             raise ValueError(f"{self}: action contains NaN or inf: {dict(zip(self.names, goal))}")
         goal = np.clip(goal, self.env.action_space.low, self.env.action_space.high)
         goal = clamp_relative(goal, self.joint_vector(), self.config.max_relative_target, self.names)
-        self.last_obs, *_ = self.env.step(goal)
+        self.last_obs, _, terminated, _, _ = self.env.step(goal)
+        self._render_rgbd()
+        self.episode_done = self.episode_done or bool(terminated)
         self.steps_in_episode += 1
         self._commands += 1
         sent = {n: float(v) for n, v in zip(self.names, goal)}

@@ -19,6 +19,9 @@ class BiPiperFollowerConfig(RobotConfig):
     # Settings shared by both arms (their can_port is replaced by left_arm_can / right_arm_can).
     arm: PiperArmSettings = field(default_factory=PiperArmSettings)
     cameras: dict[str, CameraConfig] = field(default_factory=dict)
+    # The depth camera's calibration file (intrinsics and pose in the robot base frame, docs/robots.md): what
+    # turns `<camera>_depth` into the cloud policy's input in `cyclemanip deploy`.
+    depth_calibration: str | None = None
     cycle_marks: bool = True
 
     def __post_init__(self):

@@ -19,6 +19,12 @@ class BiPiperSimConfig(RobotConfig):
     seed: int = 0
     # Side of the square head-camera image (the `head` camera); 0 records no camera.
     image_size: int = 96
+    # The head camera is an RGB-D camera, as LeRobot's RealSense with use_depth: `head_depth` (H, W, 1) uint16
+    # millimetres beside `head`, with the env camera's intrinsics and pose.
+    depth: bool = False
+    # Write the twin's exact camera calibration (intrinsics, pose in the workcell frame) to this file on connect,
+    # the file a real rig's hand-eye calibration makes (for `cyclemanip annotate --calibration`).
+    depth_calibration: str | None = None
     # Largest joint change per command (rad; gripper in m), like LeRobot's followers; None: no clamp.
     max_relative_target: float | dict[str, float] | None = None
     # Record the teleoperator's `cycle.marks` (cumulative cycle-key presses) in the action vector.
@@ -35,3 +41,5 @@ class BiPiperSimConfig(RobotConfig):
             raise ValueError(f"target_cycles must be >= 1, got {self.target_cycles}")
         if self.image_size < 0:
             raise ValueError(f"image_size must be >= 0 (0: no camera), got {self.image_size}")
+        if self.depth and not self.image_size:
+            raise ValueError("depth=true needs the head camera: set image_size > 0 (the depth frame's side)")

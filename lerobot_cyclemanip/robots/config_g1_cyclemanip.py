@@ -23,6 +23,9 @@ class G1CycleManipConfig(RobotConfig):
     max_stick: float = 1.0
     height_range: tuple[float, float] = (0.5, 1.0)
     cameras: dict[str, CameraConfig] = field(default_factory=dict)
+    # The depth camera's calibration file (intrinsics and pose in the robot base frame, docs/robots.md): what
+    # turns `<camera>_depth` into the cloud policy's input in `cyclemanip deploy`.
+    depth_calibration: str | None = None
     cycle_marks: bool = True
 
     def __post_init__(self):

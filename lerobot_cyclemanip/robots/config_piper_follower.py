@@ -60,6 +60,9 @@ class PiperArmSettings:
 @dataclass(kw_only=True)
 class PiperFollowerConfig(RobotConfig, PiperArmSettings):
     cameras: dict[str, CameraConfig] = field(default_factory=dict)
+    # The depth camera's calibration file (intrinsics and pose in the robot base frame, docs/robots.md): what
+    # turns `<camera>_depth` into the cloud policy's input in `cyclemanip deploy`.
+    depth_calibration: str | None = None
     # Record the teleoperator's `cycle.marks` (cycle-key presses) in the action vector.
     cycle_marks: bool = True
 

@@ -21,6 +21,9 @@ class PiperRevo2Config(RobotConfig, PiperArmSettings):
     hand_slave_id: int = 0x7E
     hand_baudrate: int = 460800
     cameras: dict[str, CameraConfig] = field(default_factory=dict)
+    # The depth camera's calibration file (intrinsics and pose in the robot base frame, docs/robots.md): what
+    # turns `<camera>_depth` into the cloud policy's input in `cyclemanip deploy`.
+    depth_calibration: str | None = None
     cycle_marks: bool = True
 
     def __post_init__(self):

@@ -1,7 +1,9 @@
 """`FollowerRobot`: LeRobot's `Robot` interface for a robot made of parts (robots/units.py) plus LeRobot
 cameras, shared by piper_follower, bi_piper_follower, piper_revo2 and bi_piper_revo2.
 
-Features are the parts' joint names (float) and one (H, W, 3) entry per camera; the action adds
+Features are the parts' joint names (float) and one (H, W, 3) entry per camera, plus `<camera>_depth`
+(H, W, 1) for a camera configured with `use_depth` (LeRobot's RealSense: uint16 millimetres), as LeRobot's
+SO follower reports it; the action adds
 `cycle.marks` when recording cycle-key presses. Nothing needs calibrating (the Piper's joint zeros live in
 its firmware, the Revo2 reports normalised positions). A failure while connecting stops every part again,
 so one arm is never left enabled when another failed.
@@ -22,7 +24,21 @@ logger = logging.getLogger(__name__)
 
 def camera_features(cameras: dict) -> dict:
     # LeRobot's RobotConfig already refuses a camera config without width/height/fps.
-    return {name: (cfg.height, cfg.width, 3) for name, cfg in cameras.items()}
+    feats = {}
+    for name, cfg in cameras.items():
+        feats[name] = (cfg.height, cfg.width, 3)
+        if getattr(cfg, "use_depth", False):
+            feats[f"{name}_depth"] = (cfg.height, cfg.width, 1)
+    return feats
+
+
+def read_camera(name: str, cam) -> dict:
+    """A camera's colour frame, and its depth frame as (H, W, 1) when it reports depth."""
+    out = {name: cam.async_read()}
+    if getattr(cam, "use_depth", False):
+        depth = cam.read_latest_depth()
+        out[f"{name}_depth"] = depth[..., None] if depth.ndim == 2 else depth
+    return out
 
 
 class FollowerRobot(Robot):
@@ -85,7 +101,7 @@ class FollowerRobot(Robot):
         for unit in self.units.values():
             obs.update(unit.read())
         for name, cam in self.cameras.items():
-            obs[name] = cam.async_read()
+            obs.update(read_camera(name, cam))
         return obs
 
     def send_action(self, action: dict) -> dict:

@@ -116,7 +116,12 @@ class G1CycleManip(Robot):
         if not self.is_connected:
             raise DeviceNotConnectedError(f"{self} is not connected")
         raw = self.g1.get_observation()
-        return {k: raw[k] for k in self.observation_features}
+        obs = {k: raw[k] for k in self.observation_features if not k.endswith("_depth") or k in raw}
+        for name, cam in (self.g1.cameras or {}).items():  # depth of a use_depth camera, if LeRobot's G1 omits it
+            if f"{name}_depth" in self.observation_features and f"{name}_depth" not in obs:
+                depth = cam.read_latest_depth()
+                obs[f"{name}_depth"] = depth[..., None] if depth.ndim == 2 else depth
+        return obs
 
     def send_action(self, action: dict) -> dict:
         if not self.is_connected:
