@@ -218,35 +218,39 @@ class RobotMask:
         if self.geoms.size == 0:
             raise ValueError("RobotMask needs at least one robot geom")
         self._types = model.geom_type[self.geoms]
-        self._mj = mujoco.mjtGeom
+        # plain ints: comparing an int array with MuJoCo's enum objects goes element by element in Python
+        self._sphere, self._capsule, self._cylinder, self._box = (
+            int(t) for t in (mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE,
+                             mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_BOX))
 
     def __call__(self, points: np.ndarray, data) -> np.ndarray:
-        on_robot = np.zeros(len(points), dtype=bool)
-        g = self._mj
         centres = data.geom_xpos[self.geoms]
-        # Only points within a geom's bounding sphere can be on it: one (M, G) distance matrix, then exact
-        # distances for those few (3-4x faster than every point against every geom).
-        near = (np.einsum("mgk,mgk->mg", d := points[:, None] - centres[None], d)
-                < (self.model.geom_rbound[self.geoms] + self.margin) ** 2)
-        for j, (geom, kind) in enumerate(zip(self.geoms, self._types, strict=True)):
-            idx = np.flatnonzero(near[:, j] & ~on_robot)
-            if idx.size == 0:
-                continue
-            size = self.model.geom_size[geom]
-            local = (points[idx] - centres[j]) @ data.geom_xmat[geom].reshape(3, 3)  # into the geom frame
-            if kind == g.mjGEOM_SPHERE:
-                dist = np.sqrt((local * local).sum(1)) - size[0]
-            elif kind == g.mjGEOM_CAPSULE:
-                local[:, 2] -= np.clip(local[:, 2], -size[1], size[1])
-                dist = np.sqrt((local * local).sum(1)) - size[0]
-            elif kind == g.mjGEOM_CYLINDER:
-                radial = np.sqrt((local[:, :2] ** 2).sum(1)) - size[0]
-                dist = np.maximum(radial, np.abs(local[:, 2]) - size[1])
-            else:
-                if kind == g.mjGEOM_BOX:
-                    centre, half = np.zeros(3), size
-                else:  # mesh and the rest: the local bounding box
-                    centre, half = self.model.geom_aabb[geom, :3], self.model.geom_aabb[geom, 3:]
-                dist = (np.abs(local - centre) - half).max(axis=1)
-            on_robot[idx[dist < self.margin]] = True
+        # Only points within a geom's bounding sphere can be on it: one (M, G) test, then exact distances for
+        # those (point, geom) pairs only, all geoms at once (a loop over geoms cost 3x more at 224 px).
+        d = points[:, None] - centres[None]
+        near = np.einsum("mgk,mgk->mg", d, d) < (self.model.geom_rbound[self.geoms] + self.margin) ** 2
+        pi, gj = np.nonzero(near)
+        if pi.size == 0:
+            return np.zeros(len(points), dtype=bool)
+        rot = data.geom_xmat[self.geoms].reshape(-1, 3, 3)[gj]
+        local = np.einsum("nk,nkj->nj", d[pi, gj], rot)  # each point in its geom's frame
+        size, kind = self.model.geom_size[self.geoms][gj], self._types[gj]
+        dist = np.full(len(pi), np.inf)
+        sphere = kind == self._sphere
+        dist[sphere] = np.sqrt((local[sphere] ** 2).sum(1)) - size[sphere, 0]
+        capsule = kind == self._capsule
+        c = local[capsule]
+        c[:, 2] -= np.clip(c[:, 2], -size[capsule, 1], size[capsule, 1])
+        dist[capsule] = np.sqrt((c ** 2).sum(1)) - size[capsule, 0]
+        cylinder = kind == self._cylinder
+        radial = np.sqrt((local[cylinder, :2] ** 2).sum(1)) - size[cylinder, 0]
+        dist[cylinder] = np.maximum(radial, np.abs(local[cylinder, 2]) - size[cylinder, 1])
+        boxlike = ~(sphere | capsule | cylinder)  # boxes; meshes and the rest by their local bounding box
+        is_box = kind[boxlike] == self._box
+        aabb = self.model.geom_aabb[self.geoms][gj[boxlike]]
+        centre = np.where(is_box[:, None], 0.0, aabb[:, :3])
+        half = np.where(is_box[:, None], size[boxlike], aabb[:, 3:])
+        dist[boxlike] = (np.abs(local[boxlike] - centre) - half).max(axis=1)
+        on_robot = np.zeros(len(points), dtype=bool)
+        on_robot[pi[dist < self.margin]] = True
         return on_robot

@@ -41,7 +41,8 @@ from pathlib import Path
 BIN = Path(sys.executable).parent
 # Preset fields that change only how trained policies are evaluated: a bench folder can be rerun with new
 # values (each evaluation records its execution setting and is redone if it differs).
-EVAL_ONLY = ("eval_batch", "ensemble_candidates", "validation_episodes", "validation_seed", "extrapolate_episodes")
+EVAL_ONLY = ("eval_batch", "ensemble_candidates", "validation_episodes", "validation_seed", "extrapolate_episodes",
+             "async_envs")
 EXTRAPOLATE_DIR = "extrapolate"
 METHODS = ("cyclemanip", "cyclemanip_no_progress", "cyclemanip_no_history", "cyclemanip_diffusion", "diffusion",
            "act", "act_cyclemanip")

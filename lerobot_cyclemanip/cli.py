@@ -146,9 +146,11 @@ def _demo(args) -> int:
 
     from lerobot_cyclemanip.showcase import run_showcase
 
+    # 128 px video and 256-point clouds: what the cloud policy is trained on is at this scale, and a 224 px,
+    # 1024-point cloud (robot removal and farthest-point sampling over 50k pixels) costs 2-3x more per frame
     _generate(argparse.Namespace(
         task="all", episodes=args.episodes, cycles="1-8", root=str(Path(args.out) / "datasets"),
-        repo_id="local/cyclemanip", workers=args.workers, seed=0, image_size=224, n_points=1024, overwrite=True,
+        repo_id="local/cyclemanip", workers=args.workers, seed=0, image_size=128, n_points=256, overwrite=True,
         push_to_hub=False, private=False, state_only=False, noise=0.0, noise_fraction=None, noise_rho=0.9,
         hold_steps=20))
     # A seed far from the bench's evaluation seeds (1000..) and unrelated to the dataset seeds.

@@ -213,6 +213,11 @@ def main(argv: list[str]) -> int:
     import json
     import sys
 
+    # The camera types `--robot.cameras` may name, registered as lerobot-record registers them
+    from lerobot.cameras.opencv import OpenCVCameraConfig  # noqa: F401
+    from lerobot.cameras.realsense import RealSenseCameraConfig  # noqa: F401
+    from lerobot.cameras.zmq import ZMQCameraConfig  # noqa: F401
+
     import lerobot_policy_cyclemanip  # noqa: F401  (registers the robots and the policy)
 
     @parser.wrap()
