@@ -38,6 +38,8 @@ from lerobot.processor.factory import (
 )
 from lerobot.utils.constants import ACTION
 
+from lerobot_cyclemanip import depth_cloud  # noqa: F401  (registers cyclemanip_depth_to_cloud, which a saved
+# preprocessor of a policy trained from depth names: loading it needs the step in LeRobot's registry)
 from lerobot_policy_cyclemanip.configuration_cyclemanip import CycleManipConfig
 from lerobot_policy_cyclemanip.history_store import EpisodeHistoryStore, VideoHistory
 
