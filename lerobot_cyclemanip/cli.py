@@ -157,7 +157,7 @@ def _demo(args) -> int:
     seed = args.policy_seed if args.policy_seed is not None else random.randrange(100_000, 1_000_000)
     try:
         run_showcase(args.policy_task, seed, Path(args.out))
-    except FileNotFoundError as err:
+    except (FileNotFoundError, RuntimeError) as err:
         raise SystemExit(f"error: {err}") from None
     return 0
 

@@ -61,13 +61,20 @@ def run_showcase(task: str, seed: int, out: Path) -> dict:
     bin_dir = Path(sys.executable).parent
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"), HF_HUB_OFFLINE="1")
     env_flags = [f"--env.{k}={v}" for k, v in env_settings(ckpt).items()]
-    subprocess.run([str(bin_dir / "cyclemanip"), "eval", f"--policy.path={ckpt}",
-                    f"--env.task={gym_id(task).split('/', 1)[1]}", *env_flags, "--eval.n_episodes=1",
-                    "--eval.batch_size=1", "--eval.use_async_envs=false", "--policy.device=cpu", f"--seed={seed}",
-                    f"--output_dir={ev}"], check=True, env=env, stdout=subprocess.DEVNULL)
+    log = out / "policy_run.log"  # lerobot-eval's config dump and INFO lines: kept, not printed
+    with log.open("w") as f:
+        for cmd in ([str(bin_dir / "cyclemanip"), "eval", f"--policy.path={ckpt}",
+                     f"--env.task={gym_id(task).split('/', 1)[1]}", *env_flags, "--eval.n_episodes=1",
+                     "--eval.batch_size=1", "--eval.use_async_envs=false", "--policy.device=cpu", f"--seed={seed}",
+                     f"--output_dir={ev}"],
+                    [str(bin_dir / "cyclemanip"), "viz", "--policy", str(ckpt), "--task", task, "--seed", str(seed),
+                     "--save", str(out / "policy_episode.rrd")]):
+            f.write(f"$ {' '.join(cmd)}\n")
+            f.flush()
+            if subprocess.run(cmd, env=env, stdout=f, stderr=subprocess.STDOUT).returncode != 0:
+                tail = "\n".join(log.read_text().splitlines()[-30:])
+                raise RuntimeError(f"{cmd[1]} of the shipped policy failed (log: {log}):\n{tail}")
     rrd = out / "policy_episode.rrd"
-    subprocess.run([str(bin_dir / "cyclemanip"), "viz", "--policy", str(ckpt), "--task", task, "--seed", str(seed),
-                    "--save", str(rrd)], check=True, env=env, stdout=subprocess.DEVNULL)
     report = json.loads((ev / "cycle_reports.jsonl").read_text().splitlines()[0])
     videos = sorted(ev.rglob("*.mp4"))
     verdict = "success" if report["success"] else f"failed: {report['failure']}"
