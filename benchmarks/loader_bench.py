@@ -26,7 +26,8 @@ BIN = Path(sys.executable).parent
 
 
 def timed_training(method: str, cached: bool, root: Path, repo_id: str, out: Path, steps: int) -> dict:
-    from lerobot_cyclemanip.bench import PRESETS, method_flags, training_curve
+    from lerobot_cyclemanip.bench.presets import PRESETS, method_flags
+    from lerobot_cyclemanip.bench.report import training_curve
 
     run_dir = out / f"{method}_{'cached' if cached else 'stock'}"
     log = out / f"{run_dir.name}.log"
@@ -54,7 +55,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     root = args.dataset
     if root is None:
-        from lerobot_cyclemanip.bench import PRESETS
+        from lerobot_cyclemanip.bench.presets import PRESETS
 
         root, p = args.out / "bottle_shaking", PRESETS["cpu"]
         if not (root / "meta" / "info.json").exists():

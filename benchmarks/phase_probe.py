@@ -158,7 +158,7 @@ def handover(bench: Path, task: str, method: str, ks: list[int], episodes: int, 
     import torch
 
     import gym_cyclemanip
-    from lerobot_cyclemanip.bench import OUTCOMES, outcome
+    from lerobot_cyclemanip.bench.report import OUTCOMES, outcome
 
     policy, pre, post = load_policy(checkpoint(bench, task, method), fresh_chunks=False)
     keys = {"observation.state": "agent_pos", "observation.ee_pose": "ee_pose",
@@ -216,7 +216,7 @@ def markdown(results: dict, command: str) -> str:
         for who, r in rows.items():
             lines.append(f"| {task} | {who} | " + " | ".join(f"{1e3 * v:.1f}" for v in r) + " |")
     if results.get("handover"):
-        from lerobot_cyclemanip.bench import OUTCOMES
+        from lerobot_cyclemanip.bench.report import OUTCOMES
 
         lines += ["", f"Closed loop with the expert driving the first K control steps ({results['handover_episodes']} "
                   f"episodes per row, seeds {results['handover_seed']}.., N = 1 + i mod 8; the env's success):", "",

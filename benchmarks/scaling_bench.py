@@ -17,7 +17,7 @@ Every measurement is a command a user runs, started as a child process and timed
      cloud at the paper preset's size, one process) for its cost per frame, and a few `lerobot-train` steps of
      the paper preset's cyclemanip (the default config, point clouds) in one process on that data. From these
      and a per-GPU throughput that is an explicit, assumed parameter (`--gpu-samples-per-s`, no default) it
-     states what the paper preset (PRESETS["paper"] in lerobot_cyclemanip/bench.py, 8 tasks) costs on 8 GPUs.
+     states what the paper preset (PRESETS["paper"] in lerobot_cyclemanip/bench/presets.py, 8 tasks) costs on 8 GPUs.
      Everything there is labelled "projected"; nothing projected is measured.
 
 Run it on a quiet machine: the load average at the start and the end is recorded next to the numbers.
@@ -38,7 +38,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from lerobot_cyclemanip.bench import PRESETS, method_flags, training_curve  # noqa: E402
+from lerobot_cyclemanip.bench.presets import PRESETS, method_flags  # noqa: E402
+from lerobot_cyclemanip.bench.report import training_curve  # noqa: E402
 from lerobot_cyclemanip.launch_watch import run_launch  # noqa: E402
 
 REPO_ROOT = Path(__file__).resolve().parents[1]

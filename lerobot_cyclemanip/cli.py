@@ -212,13 +212,13 @@ def _viz(args) -> int:
 
 
 def _bench_methods() -> tuple[str, ...]:
-    from lerobot_cyclemanip.bench import METHODS
+    from lerobot_cyclemanip.bench.presets import METHODS
 
     return METHODS
 
 
 def _bench(args) -> int:
-    from lerobot_cyclemanip.bench import run_bench
+    from lerobot_cyclemanip.bench.run import run_bench
 
     split = lambda text: [x.strip() for x in text.split(",") if x.strip()]  # noqa: E731
     run_bench(split(args.tasks), split(args.methods), args.preset, Path(args.out), args.device, args.extrapolate)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_cyclemanip.bench import METHODS, PRESETS, method_flags
+from lerobot_cyclemanip.bench.presets import METHODS, PRESETS, method_flags
 from lerobot_policy_cyclemanip.lr_schedule import cosine_horizon_factor
 
 BIN = Path(sys.executable).parent
@@ -134,7 +134,8 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
 
     # Where a validation chooses another coefficient than the trained one (every candidate ties in this tiny
     # run, so the trained one was kept above), the same seeds are also evaluated as trained, and both show.
-    from lerobot_cyclemanip.bench import evaluate, evaluate_as_trained, write_results
+    from lerobot_cyclemanip.bench.report import write_results
+    from lerobot_cyclemanip.bench.steps import evaluate, evaluate_as_trained
 
     act = out / "train" / "block_hammering" / "act" / "checkpoints" / "000004" / "pretrained_model"
     evaluate("block_hammering", "act", act, out, PRESETS["smoke"], coeff=-1.0)
@@ -154,7 +155,7 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
 
 
 def test_outcomes_separate_grasping_from_counting():
-    from lerobot_cyclemanip.bench import outcome
+    from lerobot_cyclemanip.bench.report import outcome
 
     def report(counted, success=False, lifted=True):
         return {"target_cycles": 3, "counted_cycles": counted, "success": success, "details": {"lifted": lifted}}
@@ -167,7 +168,8 @@ def test_outcomes_separate_grasping_from_counting():
 
 
 def test_only_policies_that_smooth_chunks_get_an_ensemble_coefficient(tmp_path):
-    from lerobot_cyclemanip.bench import PRESETS, choose_ensemble_coeff, trained_ensemble_coeff
+    from lerobot_cyclemanip.bench.presets import PRESETS
+    from lerobot_cyclemanip.bench.steps import choose_ensemble_coeff, trained_ensemble_coeff
 
     (tmp_path / "config.json").write_text(json.dumps({"type": "diffusion", "n_action_steps": 6}))
     assert trained_ensemble_coeff(tmp_path) is None

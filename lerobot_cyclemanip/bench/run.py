@@ -1,0 +1,113 @@
+"""`cyclemanip bench` end to end: every task's dataset, then every (task, method) training with its validation and
+evaluations, `parallel` at a time, then the report."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict
+from pathlib import Path
+
+from lerobot_cyclemanip.bench.extrapolate import EXTRAPOLATE_DIR, run_extrapolation
+from lerobot_cyclemanip.bench.presets import COST_RANK, EVAL_ONLY, METHODS, PRESETS, method_flags
+from lerobot_cyclemanip.bench.report import logged_params, plot, training_curve, write_results
+from lerobot_cyclemanip.bench.steps import (
+    choose_ensemble_coeff,
+    dataset_for,
+    evaluate,
+    evaluate_as_trained,
+    select_action_latency_ms,
+    train,
+)
+
+
+def measure_efficiency(out: Path, jobs: list[tuple[str, str]], ckpts: dict, roots: dict) -> dict:
+    """Per method (on the first task that runs it): parameters, logged train step time, the training's peak
+    memory and select_action latency."""
+    efficiency = {}
+    for task, method in jobs:
+        if method in efficiency:  # measured once per method, on the first task that runs it
+            continue
+        log = out / "train" / task / f"{method}.log"
+        curve = training_curve(log)[1:] or training_curve(log)
+        mem_file = out / "train" / task / f"{method}.memory.json"
+        efficiency[method] = {
+            "params": logged_params(log),
+            "train_step_s": sum(r.get("updt_s", 0) + r.get("data_s", 0) for r in curve) / max(len(curve), 1),
+            "peak_rss_mb": json.loads(mem_file.read_text())["peak_rss_mb"] if mem_file.exists() else 0.0,
+            "select_action_ms": select_action_latency_ms(ckpts[(task, method)], roots[task])}
+    return efficiency
+
+
+def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path, device: str = "cpu",
+              extrapolate: str | None = None) -> list[dict]:
+    from gym_cyclemanip.tasks import TASKS
+
+    if preset_name not in PRESETS:
+        raise SystemExit(f"error: unknown preset {preset_name!r}; choose one of {', '.join(PRESETS)}")
+    bad = [t for t in tasks if t not in TASKS]
+    if bad:
+        raise SystemExit(f"error: unknown task(s) {bad}; choose from {', '.join(sorted(TASKS))}")
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise SystemExit(f"error: unknown method(s) {bad}; choose from {', '.join(METHODS)}")
+    if extrapolate:
+        from gym_cyclemanip.episode_limits import extrapolation_refusal
+        from lerobot_cyclemanip.generate import parse_cycles
+
+        try:
+            hi = parse_cycles(extrapolate)[1]
+        except ValueError as err:
+            raise SystemExit(f"error: --extrapolate: {err}") from None
+        refused = [r for r in (extrapolation_refusal(TASKS[t], hi) for t in tasks) if r]
+        if refused:
+            raise SystemExit(f"error: --extrapolate {extrapolate}: " + "; ".join(refused)
+                             + " (nothing was run; leave that task out)")
+    preset = PRESETS[preset_name]
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {"preset": preset_name, "device": device, "tasks": tasks, "methods": methods, "settings": asdict(preset),
+                "flags": {m: method_flags(m, preset) for m in methods},
+                "machine": {"date": time.strftime("%Y-%m-%d %H:%M"), "cpus": os.cpu_count(),
+                            "platform": platform.platform(), "python": platform.python_version()}}
+    previous = out / "settings.json"
+    if previous.exists():
+        old = json.loads(previous.read_text())
+
+        def trained(s: dict) -> dict:  # what datasets and trainings depend on; evaluations record their own
+            return {k: v for k, v in s.items() if k not in EVAL_ONLY}
+
+        if (old["preset"], trained(old["settings"])) != (preset_name, trained(settings["settings"])):
+            raise SystemExit(f"error: {out} holds a bench with other settings (preset {old['preset']!r}); "
+                             "use a new --out folder (nothing was changed)")
+    previous.write_text(json.dumps(settings, indent=2))
+    roots = {task: dataset_for(task, out, preset) for task in tasks}
+    jobs = [(task, m) for task in tasks for m in methods if preset.runs(task, m)]
+    for task in tasks:
+        for skipped in (m for m in methods if not preset.runs(task, m)):
+            print(f"[bench] {skipped} runs only on {', '.join(preset.method_tasks[skipped])}: not on {task}", flush=True)
+
+    def train_and_evaluate(job):
+        task, method = job
+        ckpt = train(task, method, roots[task], out, preset, device)
+        chosen = choose_ensemble_coeff(task, method, ckpt, out, preset, device)
+        evaluate(task, method, ckpt, out, preset, device, chosen)
+        evaluate_as_trained(task, method, ckpt, out, preset, chosen, device)
+        return ckpt
+
+    # Threads only wait on lerobot-train / cyclemanip eval subprocesses; `parallel` of them run at once, the
+    # longest first (so that the last one to finish is a short one), over every task's jobs together.
+    order = sorted(jobs, key=lambda j: -COST_RANK.get(j[1], 0))
+    with ThreadPoolExecutor(max_workers=max(1, preset.parallel)) as pool:
+        ckpts = dict(zip(order, pool.map(train_and_evaluate, order), strict=True))
+    efficiency = measure_efficiency(out, jobs, ckpts, roots)
+    rows = write_results(out, tasks, methods, preset_name, preset, efficiency)
+    plot(out, tasks, methods, rows)
+    print((out / "results.md").read_text())
+    print(f"[bench] results in {out}/results.md, results.json, efficiency.md and plots/")
+    if extrapolate:
+        run_extrapolation(tasks, methods, out, preset, extrapolate, device)
+        print(f"[bench] beyond the trained counts: {out / EXTRAPOLATE_DIR / extrapolate}/results.md")
+    return rows
