@@ -11,9 +11,14 @@ and mid-cycle (the first frame after the expert's first counted cycle), for thre
     before issue 27);
   * `above table, fps`: cropped from 1 cm above the table, 5 mm voxels, farthest-point sampling;
   * `above table, robot removed, fps` (the env's cloud now): the same without the rig's own points
-    (gym_cyclemanip/point_cloud.RobotMask, from the joint readings).
+    (gym_cyclemanip/point_cloud.RobotMask, from the joint readings);
+  * `real camera, flat crop` and `real camera, table fit`: the env's cloud from the depth a real camera gives
+    (gym_cyclemanip/depth_noise.py: range-dependent noise, missing pixels, a calibration error of up to 3 mm and
+    1 degree, drawn from the seed), cropped above the nominal table height or above the table plane fitted to the
+    frame (CloudSpec.table_fit, the default now).
 Which geom a point shows comes from MuJoCo's segmentation render of the same frame, not from the cloud code.
 Part 2, per task: the milliseconds per frame of rendering and of each step of the cloud (same frames, one run).
+`--no-training` skips part 3 and keeps the training step costs of the previous run (its date stays in the json).
 Part 3: one training step of the `cpu_state` and the `cpu_cloud` cyclemanip presets on the same dataset (one
 with both the object state and the cloud), measured by lerobot-train in one run, one thread each, one after
 the other.
@@ -39,6 +44,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import gym_cyclemanip  # noqa: E402
+from gym_cyclemanip.depth_noise import DepthNoise  # noqa: E402
 from gym_cyclemanip.point_cloud import CloudSpec, RobotMask, depth_to_cloud, unproject  # noqa: E402
 from gym_cyclemanip.scene import HEAD_CAMERA, TABLE_Z, robot_geoms  # noqa: E402
 from gym_cyclemanip.tasks import TASKS  # noqa: E402
@@ -48,10 +54,14 @@ BIN = Path(sys.executable).parent
 OLD_CROP = ((-0.6, 0.6), (-0.45, 0.45), (TABLE_Z - 0.005, TABLE_Z + 0.8))  # the crop before issue 27
 
 
-def variants(n_points: int) -> dict[str, tuple[CloudSpec, bool]]:
-    return {"table kept, uniform": (CloudSpec(n_points=n_points, crop=OLD_CROP, voxel=None, sampling="uniform"), False),
-            "above table, fps": (CloudSpec(n_points=n_points), False),
-            "above table, robot removed, fps": (CloudSpec(n_points=n_points), True)}
+def variants(n_points: int) -> dict[str, tuple[CloudSpec, bool, bool]]:
+    """name -> (spec, robot removed, real camera)"""
+    return {"table kept, uniform": (CloudSpec(n_points=n_points, crop=OLD_CROP, voxel=None, sampling="uniform",
+                                              table_fit=False), False, False),
+            "above table, fps": (CloudSpec(n_points=n_points, table_fit=False), False, False),
+            "above table, robot removed, fps": (CloudSpec(n_points=n_points, table_fit=False), True, False),
+            "real camera, flat crop": (CloudSpec(n_points=n_points, table_fit=False), True, True),
+            "real camera, table fit": (CloudSpec(n_points=n_points), True, True)}
 
 
 def mid_cycle(env) -> bool:
@@ -77,12 +87,18 @@ def frame_shares(base, size: int, n_points: int, seed: int) -> dict[str, float]:
         segment = renderer.render()[..., 0].reshape(-1)
     rig = set(robot_geoms(model))
     objects = {g for g in range(model.ngeom) if model.geom_bodyid[g] != 0 and g not in rig}
-    xyz, pix = unproject(depth, cam.intrinsics, cam.cam_to_world(data))
+    exact = (depth, cam.cam_to_world(data))
+    noise, rng = DepthNoise(), np.random.default_rng(seed)
+    real = (noise.frame(depth, rng), noise.calibration(exact[1], rng))  # a real camera's frame and calibration
+    frames = {False: (*exact, *unproject(exact[0], cam.intrinsics, exact[1])),
+              True: (*real, *unproject(real[0], cam.intrinsics, real[1]))}
     mask = RobotMask(model, list(rig))
     out = {}
-    for name, (spec, remove) in variants(n_points).items():
-        cloud = depth_to_cloud(depth, cam.intrinsics, cam.cam_to_world(data), spec, np.random.default_rng(seed),
+    for name, (spec, remove, noisy) in variants(n_points).items():
+        frame, pose, xyz, pix = frames[noisy]
+        cloud = depth_to_cloud(frame, cam.intrinsics, pose, spec, np.random.default_rng(seed),
                                rgb=rgb, exclude=(lambda p: mask(p, data)) if remove else None, empty="zeros")
+        # the pixel each point came from (points are exact unprojections of pixels, with the pose they were made with)
         nearest = np.argmin(((cloud[:, None, :3] - xyz[None]) ** 2).sum(-1), axis=1)
         geoms = segment[pix[nearest]]
         out[name] = float(np.isin(geoms, list(objects)).mean())
@@ -107,7 +123,7 @@ def costs(base, n_points: int, repeats: int) -> dict[str, float]:
 
     def cloud(**kw):
         remove = kw.pop("remove", True)
-        spec = CloudSpec(n_points=n_points, **kw)
+        spec = CloudSpec(n_points=n_points, **{"table_fit": False, **kw})
         return lambda: depth_to_cloud(depth, cam.intrinsics, pose, spec, rng, rgb=rgb,
                                       exclude=(lambda p: mask(p, data)) if remove else None, empty="zeros")
 
@@ -115,7 +131,8 @@ def costs(base, n_points: int, repeats: int) -> dict[str, float]:
             "cloud: unproject + crop + uniform": ms(cloud(remove=False, voxel=None, sampling="uniform")),
             "cloud: + robot removed": ms(cloud(voxel=None, sampling="uniform")),
             "cloud: + 5 mm voxels": ms(cloud(sampling="uniform")),
-            "cloud: + farthest-point sampling (the env's)": ms(cloud())}
+            "cloud: + farthest-point sampling": ms(cloud()),
+            "cloud: + table fit (the env's)": ms(cloud(table_fit=True))}
 
 
 def training_step_costs(steps: int, workdir: Path) -> dict[str, float]:
@@ -161,7 +178,8 @@ def write_markdown(result: dict, command: str) -> str:
         lines.append(f"| {task} | " + " | ".join(f"{v:.1f}" for v in row.values()) + " |")
     t = result.get("training_step_s")
     if t:
-        lines += ["", "## One training step at batch 64 (s, one thread, the same dataset, one run)", "",
+        when = f", measured {result['training_measured']}" if "training_measured" in result else ""
+        lines += ["", f"## One training step at batch 64 (s, one thread, the same dataset, one run{when})", "",
                   "| `cpu_state` (object state) | `cpu_cloud` (point clouds) | ratio |", "|---|---|---|",
                   f"| {t['cpu_state']:.3f} | {t['cpu_cloud']:.3f} | {t['cloud / state']:.2f}x |"]
     return "\n".join(lines) + "\n"
@@ -173,6 +191,8 @@ def main() -> None:
     parser.add_argument("--image-size", type=int, default=128)
     parser.add_argument("--n-points", type=int, default=128)
     parser.add_argument("--out", type=Path, default=DOCS)
+    parser.add_argument("--no-training", action="store_true",
+                        help="skip part 3; keep the training step costs of the previous run in --out")
     args = parser.parse_args()
     seeds = [0] if args.quick else [0, 1, 2]
     repeats = 5 if args.quick else 30
@@ -193,9 +213,16 @@ def main() -> None:
         result["costs"][task] = costs(env.unwrapped, args.n_points, repeats)
         env.close()
         print(task, json.dumps(result["shares"][task]["reset"]), flush=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        result["training_step_s"] = training_step_costs(20 if args.quick else 60, Path(tmp))
-    command = "python benchmarks/cloud_bench.py" + (" --quick" if args.quick else "")
+    previous = args.out / "point_clouds.json"
+    if args.no_training and previous.exists() and "training_step_s" in json.loads(previous.read_text()):
+        old = json.loads(previous.read_text())
+        result["training_step_s"] = old["training_step_s"]
+        result["training_measured"] = old.get("training_measured", old["machine"]["date"])
+    elif not args.no_training:
+        with tempfile.TemporaryDirectory() as tmp:
+            result["training_step_s"] = training_step_costs(20 if args.quick else 60, Path(tmp))
+    command = ("python benchmarks/cloud_bench.py" + (" --quick" if args.quick else "")
+               + (" --no-training" if args.no_training else ""))
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "point_clouds.json").write_text(json.dumps(result, indent=2))
     (args.out / "point_clouds.md").write_text(write_markdown(result, command))

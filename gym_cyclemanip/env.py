@@ -9,7 +9,9 @@ Observations (selected by `obs_type`, like gym-aloha):
                     arms' own points removed by their kinematics (cloud_remove_robot), a 5 mm voxel grid
                     (cloud_voxel) and farthest-point sampling (cloud_sampling="fps", or "uniform");
                     depth_noise=True makes the depth a real camera's (depth_noise.py): range-dependent noise,
-                    missing pixels at edges, a calibration error of a few mm and a degree per episode
+                    missing pixels at edges, a calibration error of a few mm and a degree per episode;
+                    cloud_table_fit (on) crops above the table plane fitted to each frame (point_cloud.py),
+                    which a calibration error tilts; on exact frames the clouds are those of the flat crop
     "all":          pixels and point_cloud
 Every obs_type has agent_pos, ee_pose and environment_state; environment_state_dim(task) gives its size.
 Action: 14-D absolute joint targets [left joint1..6, left gripper, right joint1..6, right gripper],
@@ -47,7 +49,7 @@ class CycleManipEnv(gym.Env):
     def __init__(self, task: str, obs_type: str = "state", render_mode: str | None = "rgb_array",
                  image_size: int | tuple[int, int] = 224, n_points: int = 1024, min_cycles: int = 1,
                  max_cycles: int = 8, cloud_sampling: str = "fps", cloud_voxel: float | None = 0.005,
-                 cloud_remove_robot: bool = True, depth_noise: bool = False):
+                 cloud_remove_robot: bool = True, depth_noise: bool = False, cloud_table_fit: bool = True):
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
         if obs_type not in OBS_TYPES:
@@ -59,7 +61,8 @@ class CycleManipEnv(gym.Env):
         self.render_mode = render_mode
         self.width, self.height = (image_size, image_size) if isinstance(image_size, int) else image_size
         self.n_points = n_points
-        self.cloud_spec = CloudSpec(n_points=n_points, voxel=cloud_voxel, sampling=cloud_sampling)
+        self.cloud_spec = CloudSpec(n_points=n_points, voxel=cloud_voxel, sampling=cloud_sampling,
+                                    table_fit=cloud_table_fit)
         self.cloud_remove_robot = cloud_remove_robot
         self._robot_mask: RobotMask | None = None
         self.depth_noise = DepthNoise() if depth_noise else None

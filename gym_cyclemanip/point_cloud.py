@@ -6,7 +6,10 @@
    (OpenCV convention, as a RealSense reports it: x right, y down, z forward), then into the world / robot-base
    frame with the 4x4 `cam_to_world` pose (the hand-eye calibration on a real rig);
 2. crop to the workspace box (`spec.crop`, world frame): on the env's table that is the space from 1 cm above
-   the table top, so the table is gone and arms, grippers and objects stay;
+   the table top, so the table is gone and arms, grippers and objects stay. With `spec.table_fit` the box's
+   floor is instead 1 cm above the table plane fitted to this frame's own points (`fit_table_plane`): a
+   calibration error of a degree tilts the table by about a centimetre across the workcell, which lifts it
+   into a fixed box (the depth-noise study in docs/results.md); the fitted plane tilts with it;
 3. drop the robot's own points (`exclude`: a function of the world points, e.g. `RobotMask` below, which needs
    nothing but the arm's model and its joint readings, so a real rig can do the same);
 4. a voxel grid (`spec.voxel` metres; one point per voxel) makes the density even: near surfaces no longer
@@ -32,7 +35,8 @@ from gym_cyclemanip.scene import TABLE_Z
 SAMPLINGS = ("fps", "uniform")
 # The env's workspace in its world frame: the table's extent, from 1 cm above its top (the table itself goes:
 # 72% of an uncropped cloud was table, ../shared/notes/point-clouds.md) to 80 cm above it.
-WORKCELL_CROP = ((-0.6, 0.6), (-0.45, 0.45), (TABLE_Z + 0.01, TABLE_Z + 0.8))
+TABLE_CLEARANCE = 0.01  # m: the crop's floor above the table (top of the table, or the fitted plane)
+WORKCELL_CROP = ((-0.6, 0.6), (-0.45, 0.45), (TABLE_Z + TABLE_CLEARANCE, TABLE_Z + 0.8))
 
 
 class EmptyCloudError(ValueError):
@@ -87,6 +91,9 @@ class CloudSpec:
     voxel: float | None = 0.005  # metres; None: no voxel grid
     sampling: str = "fps"
     color: bool = True  # xyz + rgb in [0, 1] (6 channels); False: xyz only
+    # the floor follows the table plane fitted to each frame (its nominal height: the crop's floor minus
+    # TABLE_CLEARANCE); off: the crop's flat floor, exact where the calibration is
+    table_fit: bool = True
 
     def __post_init__(self):
         if self.n_points < 1:
@@ -161,6 +168,33 @@ def farthest_point_sampling(points: np.ndarray, n: int, rng: np.random.Generator
     return chosen
 
 
+def fit_table_plane(xyz: np.ndarray, z_nominal: float, band: float = 0.03, inlier: float = 0.006,
+                    min_points: int = 50, max_tilt_deg: float = 3.0) -> np.ndarray | None:
+    """(a, b, c) of the plane z = a x + b y + c through the table's points, or None where the points within `band`
+    of the nominal height `z_nominal` are not a table: fewer than `min_points`, less than half of them on one
+    plane, or a plane tilted by more than `max_tilt_deg` (no calibration is that wrong; an arm's links are).
+
+    A least-squares fit to the points in the band, refitted twice to those within `inlier` of the plane (so that
+    the bottom of an object or a gripper near the table does not pull it): the table is most of the band's points
+    (72% of an uncropped cloud, ../shared/notes/point-clouds.md). Not open3d's RANSAC, which would be a large
+    dependency for a few lines of numpy."""
+    p = xyz[np.abs(xyz[:, 2] - z_nominal) < band]
+    if len(p) < min_points:
+        return None
+    p = p[:: max(1, len(p) // 2000)].astype(np.float64)  # a plane needs few points: every k-th, about 2,000
+    band_points = len(p)
+    for _ in range(3):
+        a = np.column_stack([p[:, 0], p[:, 1], np.ones(len(p))])
+        coef = np.linalg.lstsq(a, p[:, 2], rcond=None)[0]
+        near = np.abs(p[:, 2] - a @ coef) < inlier
+        if near.sum() < max(min_points, band_points // 2):
+            return None
+        p = p[near]
+    if np.hypot(coef[0], coef[1]) > np.tan(np.deg2rad(max_tilt_deg)):
+        return None
+    return coef
+
+
 def depth_to_cloud(depth: np.ndarray, intrinsics: Intrinsics, cam_to_world: np.ndarray, spec: CloudSpec,
                    rng: np.random.Generator, rgb: np.ndarray | None = None,
                    exclude: Callable[[np.ndarray], np.ndarray] | None = None, empty: str = "raise") -> np.ndarray:
@@ -171,8 +205,10 @@ def depth_to_cloud(depth: np.ndarray, intrinsics: Intrinsics, cam_to_world: np.n
         raise ValueError("the cloud spec asks for colour (color=True) but no rgb frame was given")
     xyz, pix = unproject(depth, intrinsics, cam_to_world)
     (x0, x1), (y0, y1), (z0, z1) = spec.crop
-    inside = ((xyz[:, 0] > x0) & (xyz[:, 0] < x1) & (xyz[:, 1] > y0) & (xyz[:, 1] < y1)
-              & (xyz[:, 2] > z0) & (xyz[:, 2] < z1))
+    inside = (xyz[:, 0] > x0) & (xyz[:, 0] < x1) & (xyz[:, 1] > y0) & (xyz[:, 1] < y1)
+    plane = fit_table_plane(xyz[inside], z0 - TABLE_CLEARANCE) if spec.table_fit else None
+    floor = z0 if plane is None else xyz[:, 0] * plane[0] + xyz[:, 1] * plane[1] + plane[2] + TABLE_CLEARANCE
+    inside &= (xyz[:, 2] > floor) & (xyz[:, 2] < z1)
     xyz, pix = xyz[inside], pix[inside]
     cropped = len(xyz)
     if exclude is not None and len(xyz):

@@ -98,6 +98,11 @@ def _demonstrations_text(plan, stats: dict) -> str:
     if getattr(plan, "cloud_only", False):
         lines.append("- **Cloud only:** what a robot with a depth camera observes: the head camera's point cloud, "
                      "the joints and the tcp poses; no video and no simulator object state.")
+    if getattr(plan, "depth_noise", False):
+        lines.append("- **Noisy depth:** the depth frames are a real camera's, not the renderer's exact ones: "
+                     "noise that grows with range, missing pixels at depth edges, and a calibration error of a few "
+                     "mm and up to a degree per episode (gym_cyclemanip/depth_noise.py); the clouds were made "
+                     "from them.")
     return "\n".join(lines)
 
 

@@ -72,6 +72,7 @@ def _generate(args) -> int:
             plan = GenerationPlan(task=task, episodes=args.episodes, cycles=cycles, repo_id=repo_id,
                                   seed=args.seed, image_size=args.image_size, n_points=args.n_points,
                                   state_only=args.state_only, cloud_only=getattr(args, "cloud_only", False),
+                                  depth_noise=getattr(args, "depth_noise", False),
                                   noise_sigma=args.noise, noise_rho=args.noise_rho,
                                   noise_fraction=noise_fraction, hold_steps=args.hold_steps, shard=shard)
         except ValueError as err:
@@ -249,6 +250,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--cloud-only", action="store_true",
                    help="what a robot with a depth camera has: the point cloud (--n-points from --image-size px "
                         "depth), joints and end-effector poses; no video and no observation.environment_state")
+    g.add_argument("--depth-noise", action="store_true",
+                   help="render the depth as a real RealSense-class camera gives it (noise growing with range, "
+                        "missing pixels at edges, a calibration error per episode): clouds to train a policy "
+                        "that runs on a real camera; the simulation itself is unchanged")
     g.add_argument("--noise", type=float, default=0.0, metavar="SIGMA",
                    help="noise-injected (DART) demonstrations: execute the expert's action plus "
                         "Ornstein-Uhlenbeck/AR(1) noise on the 12 arm joints, n_t = rho n_(t-1) + "

@@ -16,6 +16,9 @@ depends only on (--seed, i, attempt): the same command gives the same dataset wi
 `--state-only` simulates without rendering (env obs_type "state") and writes no video and no point cloud.
 `--cloud-only` renders depth only for the point cloud (env obs_type "point_cloud") and writes no video and no
 `observation.environment_state`: a dataset of what a robot with a depth camera observes.
+`--depth-noise` renders the depth through a camera that is not perfect (gym_cyclemanip/depth_noise.py: range-dependent
+noise, missing pixels at edges, a calibration error drawn per episode), so that a cloud policy trains on the clouds a
+real camera gives; the simulation, and so every other column, is the noise-free run's.
 `--noise SIGMA` executes a share `--noise-fraction` of the episodes with arm-joint noise (recording.py);
 which ones is fixed by the plan (`GenerationPlan.is_noisy`), again independent of the workers. The record
 gives each episode's `noisy` flag and `attempts`, and the kept fraction of noisy and clean attempts.
@@ -54,6 +57,7 @@ class GenerationPlan:
     n_points: int = 1024
     state_only: bool = False  # no rendering: no video, no point cloud
     cloud_only: bool = False  # the point cloud, no video, no object state: what a robot with a depth camera has
+    depth_noise: bool = False  # the depth frame a real camera gives (gym_cyclemanip/depth_noise.py)
     noise_sigma: float = 0.0  # rad, stationary std of the arm-joint noise; 0: every episode clean
     noise_rho: float = 0.9
     noise_fraction: float = 0.0  # share of noisy episodes
@@ -75,6 +79,9 @@ class GenerationPlan:
         if self.state_only and self.cloud_only:
             raise ValueError("--state-only and --cloud-only exclude each other: the first writes no point cloud, "
                              "the second no object state; choose one")
+        if self.depth_noise and self.state_only:
+            raise ValueError("--depth-noise changes the rendered depth, and --state-only renders none: drop one "
+                             "(--cloud-only writes the cloud a depth camera sees)")
         if not self.noise_sigma >= 0:
             raise ValueError(f"--noise must be >= 0 (rad), got {self.noise_sigma}")
         if not 0 <= self.noise_rho < 1:
@@ -117,6 +124,8 @@ class GenerationPlan:
         d["cycles"] = list(self.cycles)
         if not self.cloud_only:
             del d["cloud_only"]  # a plan's record is what it was before cloud-only datasets existed
+        if not self.depth_noise:
+            del d["depth_noise"]  # ... and before noisy depth existed
         if self.shard is None:
             del d["shard"]  # an unsharded plan's record is what it was before shards existed
         else:
@@ -179,7 +188,8 @@ def _worker_init(plan: GenerationPlan) -> None:
     from gym_cyclemanip import gym_id
     from lerobot_cyclemanip.recording import make_env
 
-    _WORKER_ENV = make_env(gym_id(plan.task), plan.image_size, plan.n_points, plan.observations)
+    _WORKER_ENV = make_env(gym_id(plan.task), plan.image_size, plan.n_points, plan.observations,
+                           depth_noise=plan.depth_noise)
 
 
 def _record(args):

@@ -95,8 +95,11 @@ class RecordedEpisode:
 ENV_OBS_TYPE = {"all": "all", "state": "state", "cloud": "point_cloud"}  # a dataset's observations -> the env's
 
 
-def make_env(task_gym_id: str, image_size: int, n_points: int, observations: str = "all") -> gym.Env:
-    return gym.make(task_gym_id, obs_type=ENV_OBS_TYPE[observations], image_size=image_size, n_points=n_points)
+def make_env(task_gym_id: str, image_size: int, n_points: int, observations: str = "all",
+             depth_noise: bool = False) -> gym.Env:
+    extra = {"depth_noise": True} if depth_noise else {}  # only when asked, as lerobot_env.py passes it
+    return gym.make(task_gym_id, obs_type=ENV_OBS_TYPE[observations], image_size=image_size, n_points=n_points,
+                    **extra)
 
 
 def record_expert_episode(env: gym.Env, index: int, target_cycles: int, base_seed: int,

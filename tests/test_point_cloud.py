@@ -5,6 +5,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 import gym_cyclemanip
 from gym_cyclemanip.camera import RGBDCamera
@@ -14,6 +15,7 @@ from gym_cyclemanip.point_cloud import (
     Intrinsics,
     RobotMask,
     depth_to_cloud,
+    fit_table_plane,
     unproject,
 )
 from gym_cyclemanip.scene import HEAD_CAMERA, TABLE_Z, add_free_box, build_scene, robot_geoms
@@ -45,9 +47,10 @@ def frame():
     cam.close()
 
 
-def pixel_geoms(cloud, depth, cam, data, segment):
-    """The geom each cloud point was unprojected from (points are exact unprojections of pixels)."""
-    xyz, pix = unproject(depth, cam.intrinsics, cam.cam_to_world(data))
+def pixel_geoms(cloud, depth, cam, data, segment, pose=None):
+    """The geom each cloud point was unprojected from (points are exact unprojections of pixels, with the camera's
+    true pose or with `pose`)."""
+    xyz, pix = unproject(depth, cam.intrinsics, cam.cam_to_world(data) if pose is None else pose)
     nearest = np.argmin(((cloud[:, None, :3] - xyz[None]) ** 2).sum(-1), axis=1)
     return segment.reshape(-1)[pix[nearest]]
 
@@ -193,3 +196,30 @@ def test_a_camera_that_is_not_perfect():
     assert base._calibration is wrong
     clean.close()
     noisy.close()
+
+
+def test_the_crop_follows_the_table_plane_under_a_calibration_error(frame):
+    model, data, cam, rgb, depth, segment = frame
+    mask = RobotMask(model, robot_geoms(model))
+    true = cam.cam_to_world(data)
+    # on the exact frame the fitted plane is the table top, and the cloud is the flat crop's, point for point
+    xyz, _ = unproject(depth, cam.intrinsics, true)
+    a, b, c = fit_table_plane(xyz, TABLE_Z)
+    corners = np.array([[x, y] for x in (-0.6, 0.6) for y in (-0.45, 0.45)])
+    np.testing.assert_allclose(corners @ [a, b] + c, TABLE_Z, atol=5e-4)  # within the depth buffer's precision
+    clouds = {fit: cam.point_cloud(data, rgb, depth, CloudSpec(n_points=128, table_fit=fit), np.random.default_rng(0),
+                                   lambda p: mask(p, data)) for fit in (False, True)}
+    np.testing.assert_array_equal(clouds[False], clouds[True])
+    assert fit_table_plane(xyz, TABLE_Z + 0.3) is None  # no table at that height: the flat floor is kept
+    # a calibration a degree and 3 mm off (a real hand-eye calibration's order): the table, tilted by it, rises into
+    # the flat crop; the fitted plane tilts with it and the crop keeps only the box
+    wrong = true.copy()
+    wrong[:3, :3] = Rotation.from_euler("x", 1.0, degrees=True).as_matrix() @ true[:3, :3]
+    wrong[:3, 3] += [0.0, 0.0, 0.003]
+    table = model.geom("table").id
+    share = {}
+    for fit in (False, True):
+        cloud = cam.point_cloud(data, rgb, depth, CloudSpec(n_points=128, table_fit=fit), np.random.default_rng(0),
+                                lambda p: mask(p, data), cam_to_world=wrong)
+        share[fit] = np.mean(pixel_geoms(cloud, depth, cam, data, segment, pose=wrong) == table)
+    assert share[False] > 0.3 and share[True] == 0.0, share

@@ -89,3 +89,29 @@ def test_the_cloud_checkpoint_runs_in_lerobot_eval_and_is_refused_without_clouds
     both = refused(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 1, "--state-only",
                    "--cloud-only", "--root", tmp_path / "both", "--repo-id", "local/both")
     assert "exclude each other" in both.stderr and not (tmp_path / "both").exists()
+
+
+def test_generate_with_a_real_cameras_depth(bench, tmp_path):
+    """`generate --depth-noise`: the clouds a real camera gives, from the same simulation as the exact ones (the
+    bench's dataset above: its episode 0 is clean, N = 1, from the same seed)."""
+    out, _ = bench
+    root = tmp_path / "noisy"
+    run(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 1, "--cloud-only", "--depth-noise",
+        "--image-size", 64, "--n-points", 64, "--root", root, "--repo-id", "local/noisy", "--workers", 1)
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    noisy = LeRobotDataset("local/noisy", root=root)
+    exact = LeRobotDataset("local/bench_bottle_shaking", root=out / "datasets" / "bottle_shaking")
+    frames = [i for i in range(len(exact)) if int(exact[i]["episode_index"]) == 0]
+    assert len(noisy) == len(frames)
+    for i in frames[::20]:
+        assert np.array_equal(noisy[i]["observation.state"].numpy(), exact[i]["observation.state"].numpy())
+    differ = [not np.array_equal(noisy[i]["observation.point_cloud"].numpy(), exact[i]["observation.point_cloud"].numpy())
+              for i in frames[::20]]
+    assert all(differ)
+    record = json.loads((root / "meta" / "cyclemanip.json").read_text())
+    assert record["plan"]["depth_noise"] is True and "Noisy depth" in (root / "README.md").read_text()
+    # a state-only dataset renders no depth to make noisy: refused, nothing written
+    proc = refused(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 1, "--state-only",
+                   "--depth-noise", "--root", tmp_path / "state", "--repo-id", "local/state")
+    assert "--state-only renders none" in proc.stderr and not (tmp_path / "state").exists()

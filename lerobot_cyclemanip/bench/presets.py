@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 # Preset fields that change only how trained policies are evaluated: a bench folder can be rerun with new
 # values (each evaluation records its execution setting and is redone if it differs).
@@ -37,6 +37,7 @@ class Preset:
     state_only: bool = False  # datasets without video or point cloud; policies see the object state instead
     cloud_only: bool = False  # datasets of what a robot has: the point cloud, no video and no object state
     async_envs: bool | None = None  # evaluation envs in worker processes; None: when they render (not state only)
+    depth_noise: bool = False  # datasets and evaluations through a real camera's depth (generate --depth-noise)
     noise: float = 0.0  # > 0: part of the demonstrations are noise-injected (cyclemanip generate --noise)
     noise_fraction: float = 1.0  # ...this share of them
     parallel: int = 1  # trainings (each followed by its evaluation) run at the same time
@@ -195,6 +196,12 @@ PRESETS = {
     "paper": Preset(demos=200, steps=100_000, batch_size=128, eval_episodes=100, save_freq=20_000,
                     diffusion=[*_DIFFUSION_COMMON], act=[*_ACT_COMMON]),
 }
+
+# The lever for a camera that is not perfect (issue 27 part 6): the cpu_cloud checkpoint, trained on exact clouds,
+# did 20.8% under `--env.depth_noise=true` (docs/results.md), most failures missing the grasp by the calibration
+# error. The same preset with the noisy depth in its datasets and its validation and evaluation envs.
+PRESETS["cpu_cloud_noisy"] = replace(PRESETS["cpu_cloud"], depth_noise=True)
+PRESETS["smoke_cloud_noisy"] = replace(PRESETS["smoke_cloud"], depth_noise=True)
 
 
 def method_flags(method: str, preset: Preset) -> list[str]:

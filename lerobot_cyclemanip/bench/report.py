@@ -72,7 +72,7 @@ def _head(method: str, preset: Preset) -> str:
 
 def _obs_description(method: str, preset: Preset) -> str:
     if preset.cloud_only:
-        return "point cloud + joints" + (" + ee-pose history" if method in (
+        return ("noisy-depth " if preset.depth_noise else "") + "point cloud + joints" + (" + ee-pose history" if method in (
             "cyclemanip", "cyclemanip_no_progress", "cyclemanip_diffusion", "act_cyclemanip") else "")
     if not preset.state_only:
         return "point cloud + state" if method.startswith("cyclemanip") else "image + state"
@@ -134,7 +134,9 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
             + (f"; {preset.noise_fraction:.0%} of them noise-injected, sigma {preset.noise} rad" if preset.noise else "")
             + ("; state only: no rendering, the policies see the simulator's object state" if preset.state_only
                else "; cloud only: the policies see the head camera's point cloud, no object state"
-               if preset.cloud_only else "") + ")")
+               if preset.cloud_only else "")
+            + ("; the depth is a real camera's (noise, missing pixels, calibration error) in the datasets and "
+               "the evaluations" if preset.depth_noise else "") + ")")
     lines = [f"# cyclemanip bench, preset `{preset_name}`", "",
              f"{data}, {preset.steps} training steps at batch "
              f"{preset.batch_size} for every method, {preset.eval_episodes} evaluation episodes per task and method "

@@ -43,6 +43,8 @@ def dataset_for(task: str, out: Path, preset: Preset) -> Path:
         cmd.append("--state-only")
     if preset.cloud_only:
         cmd.append("--cloud-only")
+    if preset.depth_noise:
+        cmd.append("--depth-noise")
     if preset.noise > 0:
         cmd += ["--noise", str(preset.noise), "--noise-fraction", str(preset.noise_fraction)]
     _run(cmd, out / "datasets" / f"{task}.log")
@@ -122,6 +124,8 @@ def eval_run(task: str, ckpt: Path, ev: Path, log: Path, preset: Preset, episode
         flags.append(f"--policy.temporal_ensemble_coeff={coeff}")
     if preset.episode_length:
         flags.append(f"--env.episode_length={preset.episode_length}")
+    if preset.depth_noise:
+        flags.append("--env.depth_noise=true")
     _run([str(BIN / "cyclemanip"), "eval", *flags], log, preset.threads)
     record.write_text(json.dumps(execution))
     return json.loads((ev / "cycle_metrics.json").read_text())
