@@ -11,7 +11,8 @@ Observations (selected by `obs_type`, like gym-aloha):
                     depth_noise=True makes the depth a real camera's (depth_noise.py): range-dependent noise,
                     missing pixels at edges, a calibration error of a few mm and a degree per episode;
                     cloud_table_fit (on) crops above the table plane fitted to each frame (point_cloud.py),
-                    which a calibration error tilts; on exact frames the clouds are those of the flat crop
+                    which a calibration error tilts; on exact frames the clouds are those of the flat crop;
+                    cloud_robot_margin (m, 0.01): points this near the arms' model are the arms' own
     "all":          pixels and point_cloud
 Every obs_type has agent_pos, ee_pose and environment_state; environment_state_dim(task) gives its size.
 Action: 14-D absolute joint targets [left joint1..6, left gripper, right joint1..6, right gripper],
@@ -49,7 +50,8 @@ class CycleManipEnv(gym.Env):
     def __init__(self, task: str, obs_type: str = "state", render_mode: str | None = "rgb_array",
                  image_size: int | tuple[int, int] = 224, n_points: int = 1024, min_cycles: int = 1,
                  max_cycles: int = 8, cloud_sampling: str = "fps", cloud_voxel: float | None = 0.005,
-                 cloud_remove_robot: bool = True, depth_noise: bool = False, cloud_table_fit: bool = True):
+                 cloud_remove_robot: bool = True, depth_noise: bool = False, cloud_table_fit: bool = True,
+                 cloud_robot_margin: float = 0.01):
         if task not in TASKS:
             raise ValueError(f"unknown task {task!r}; choose one of {sorted(TASKS)}")
         if obs_type not in OBS_TYPES:
@@ -64,6 +66,7 @@ class CycleManipEnv(gym.Env):
         self.cloud_spec = CloudSpec(n_points=n_points, voxel=cloud_voxel, sampling=cloud_sampling,
                                     table_fit=cloud_table_fit)
         self.cloud_remove_robot = cloud_remove_robot
+        self.cloud_robot_margin = cloud_robot_margin
         self._robot_mask: RobotMask | None = None
         self.depth_noise = DepthNoise() if depth_noise else None
         self._calibration: np.ndarray | None = None
@@ -118,7 +121,8 @@ class CycleManipEnv(gym.Env):
             self._camera.close()
             self._camera = None
         self.wc = Workcell(model)
-        self._robot_mask = RobotMask(model, robot_geoms(model)) if self.cloud_remove_robot else None
+        self._robot_mask = (RobotMask(model, robot_geoms(model), margin=self.cloud_robot_margin)
+                            if self.cloud_remove_robot else None)
         self.wc.set_joint_vector(home_joint_vector())
         self.cyclic_task.bind(self.wc)
         self._pc_rng = np.random.default_rng(rng.integers(2**63))

@@ -103,6 +103,9 @@ def _demonstrations_text(plan, stats: dict) -> str:
                      "noise that grows with range, missing pixels at depth edges, and a calibration error of a few "
                      "mm and up to a degree per episode (gym_cyclemanip/depth_noise.py); the clouds were made "
                      "from them.")
+    if getattr(plan, "robot_margin", 0.01) != 0.01:
+        lines.append(f"- **Robot margin:** cloud points within {plan.robot_margin * 100:g} cm of the arms' kinematic "
+                     "model were removed as the arms' own (1 cm by default).")
     return "\n".join(lines)
 
 

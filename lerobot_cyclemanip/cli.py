@@ -73,6 +73,7 @@ def _generate(args) -> int:
                                   seed=args.seed, image_size=args.image_size, n_points=args.n_points,
                                   state_only=args.state_only, cloud_only=getattr(args, "cloud_only", False),
                                   depth_noise=getattr(args, "depth_noise", False),
+                                  robot_margin=getattr(args, "cloud_robot_margin", 0.01),
                                   noise_sigma=args.noise, noise_rho=args.noise_rho,
                                   noise_fraction=noise_fraction, hold_steps=args.hold_steps, shard=shard)
         except ValueError as err:
@@ -254,6 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render the depth as a real RealSense-class camera gives it (noise growing with range, "
                         "missing pixels at edges, a calibration error per episode): clouds to train a policy "
                         "that runs on a real camera; the simulation itself is unchanged")
+    g.add_argument("--cloud-robot-margin", type=float, default=0.01, metavar="M",
+                   help="metres: cloud points this near the arms' kinematic model are removed as the arms' own "
+                        "(default 0.01; 0.02 with --depth-noise, whose calibration error shifts the arms' points)")
     g.add_argument("--noise", type=float, default=0.0, metavar="SIGMA",
                    help="noise-injected (DART) demonstrations: execute the expert's action plus "
                         "Ornstein-Uhlenbeck/AR(1) noise on the 12 arm joints, n_t = rho n_(t-1) + "

@@ -104,7 +104,7 @@ class CameraCalibration:
 class RigMask:
     """The bimanual Piper rig's own points, from its 14 joint readings (forward kinematics of the model)."""
 
-    def __init__(self):
+    def __init__(self, margin: float = 0.01):
         import mujoco
 
         from gym_cyclemanip.scene import build_scene, robot_geoms
@@ -112,7 +112,7 @@ class RigMask:
 
         self._mj = mujoco
         self.workcell = Workcell(build_scene())
-        self.mask = RobotMask(self.workcell.model, robot_geoms(self.workcell.model))
+        self.mask = RobotMask(self.workcell.model, robot_geoms(self.workcell.model), margin=margin)
 
     def __call__(self, joints14: np.ndarray):
         q = np.asarray(joints14, dtype=float).reshape(-1)
@@ -152,6 +152,7 @@ class DepthToCloudStep(ProcessorStep):
     sampling: str = "fps"
     crop: list | None = None  # ((xmin, xmax), (ymin, ymax), (zmin, zmax)) in the base frame; None: the workcell's
     remove_robot: bool = True
+    robot_margin: float = 0.01  # m: points this near the rig's model are its own (the env's cloud_robot_margin)
     depth_unit: str = "mm"
     seed: int = 0
 
@@ -164,7 +165,7 @@ class DepthToCloudStep(ProcessorStep):
         self._calibration = CameraCalibration.from_dict(self.calibration)
         crop = tuple(tuple(map(float, c)) for c in self.crop) if self.crop is not None else WORKCELL_CROP
         self._spec = CloudSpec(n_points=self.n_points, crop=crop, voxel=self.voxel, sampling=self.sampling)
-        self._rig = RigMask() if self.remove_robot else None
+        self._rig = RigMask(self.robot_margin) if self.remove_robot else None
         self.rng = np.random.default_rng(self.seed)
 
     def cloud(self, depth: np.ndarray, rgb: np.ndarray | None, joints: np.ndarray | None) -> np.ndarray:

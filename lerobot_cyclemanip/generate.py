@@ -18,7 +18,8 @@ depends only on (--seed, i, attempt): the same command gives the same dataset wi
 `observation.environment_state`: a dataset of what a robot with a depth camera observes.
 `--depth-noise` renders the depth through a camera that is not perfect (gym_cyclemanip/depth_noise.py: range-dependent
 noise, missing pixels at edges, a calibration error drawn per episode), so that a cloud policy trains on the clouds a
-real camera gives; the simulation, and so every other column, is the noise-free run's.
+real camera gives; the simulation, and so every other column, is the noise-free run's. `--cloud-robot-margin M`
+widens the distance within which points count as the arms' own (a calibration error shifts them off the model).
 `--noise SIGMA` executes a share `--noise-fraction` of the episodes with arm-joint noise (recording.py);
 which ones is fixed by the plan (`GenerationPlan.is_noisy`), again independent of the workers. The record
 gives each episode's `noisy` flag and `attempts`, and the kept fraction of noisy and clean attempts.
@@ -58,6 +59,7 @@ class GenerationPlan:
     state_only: bool = False  # no rendering: no video, no point cloud
     cloud_only: bool = False  # the point cloud, no video, no object state: what a robot with a depth camera has
     depth_noise: bool = False  # the depth frame a real camera gives (gym_cyclemanip/depth_noise.py)
+    robot_margin: float = 0.01  # m: cloud points this near the arms' model are removed as the arms' own
     noise_sigma: float = 0.0  # rad, stationary std of the arm-joint noise; 0: every episode clean
     noise_rho: float = 0.9
     noise_fraction: float = 0.0  # share of noisy episodes
@@ -82,6 +84,8 @@ class GenerationPlan:
         if self.depth_noise and self.state_only:
             raise ValueError("--depth-noise changes the rendered depth, and --state-only renders none: drop one "
                              "(--cloud-only writes the cloud a depth camera sees)")
+        if not 0 <= self.robot_margin < 0.2:
+            raise ValueError(f"--cloud-robot-margin must be in [0, 0.2) metres, got {self.robot_margin}")
         if not self.noise_sigma >= 0:
             raise ValueError(f"--noise must be >= 0 (rad), got {self.noise_sigma}")
         if not 0 <= self.noise_rho < 1:
@@ -126,6 +130,8 @@ class GenerationPlan:
             del d["cloud_only"]  # a plan's record is what it was before cloud-only datasets existed
         if not self.depth_noise:
             del d["depth_noise"]  # ... and before noisy depth existed
+        if self.robot_margin == 0.01:
+            del d["robot_margin"]  # ... and before the margin was an option
         if self.shard is None:
             del d["shard"]  # an unsharded plan's record is what it was before shards existed
         else:
@@ -189,7 +195,7 @@ def _worker_init(plan: GenerationPlan) -> None:
     from lerobot_cyclemanip.recording import make_env
 
     _WORKER_ENV = make_env(gym_id(plan.task), plan.image_size, plan.n_points, plan.observations,
-                           depth_noise=plan.depth_noise)
+                           depth_noise=plan.depth_noise, robot_margin=plan.robot_margin)
 
 
 def _record(args):

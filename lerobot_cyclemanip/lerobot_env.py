@@ -34,6 +34,7 @@ class CycleManipEnvConfig(EnvConfig):
     image_size: int = 224  # head-camera width = height
     n_points: int = 1024  # points in the cloud
     depth_noise: bool = False  # a real camera's depth errors and a calibration error (gym_cyclemanip/depth_noise.py)
+    cloud_robot_margin: float = 0.01  # m: cloud points this near the arms' kinematic model are removed as theirs
     episode_length: int | None = None  # None: the task's registered max_episode_steps
     render_mode: str = "rgb_array"
     cycles: str | None = None  # e.g. "1-8": evaluation seed s commands N = 1 + s mod 8 (even coverage);
@@ -88,6 +89,8 @@ class CycleManipEnvConfig(EnvConfig):
                   "n_points": self.n_points}
         if self.depth_noise:  # only when asked: older gym_cyclemanip envs have no such option
             kwargs["depth_noise"] = True
+        if self.cloud_robot_margin != 0.01:  # the same
+            kwargs["cloud_robot_margin"] = self.cloud_robot_margin
         if self.episode_length is not None:
             kwargs["max_episode_steps"] = self.episode_length
         elif self.cycles:

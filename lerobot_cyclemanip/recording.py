@@ -96,8 +96,10 @@ ENV_OBS_TYPE = {"all": "all", "state": "state", "cloud": "point_cloud"}  # a dat
 
 
 def make_env(task_gym_id: str, image_size: int, n_points: int, observations: str = "all",
-             depth_noise: bool = False) -> gym.Env:
-    extra = {"depth_noise": True} if depth_noise else {}  # only when asked, as lerobot_env.py passes it
+             depth_noise: bool = False, robot_margin: float = 0.01) -> gym.Env:
+    extra = {"depth_noise": True} if depth_noise else {}  # only when asked, as lerobot_env.py passes them
+    if robot_margin != 0.01:
+        extra["cloud_robot_margin"] = robot_margin
     return gym.make(task_gym_id, obs_type=ENV_OBS_TYPE[observations], image_size=image_size, n_points=n_points,
                     **extra)
 

@@ -216,10 +216,14 @@ def test_the_crop_follows_the_table_plane_under_a_calibration_error(frame):
     wrong = true.copy()
     wrong[:3, :3] = Rotation.from_euler("x", 1.0, degrees=True).as_matrix() @ true[:3, :3]
     wrong[:3, 3] += [0.0, 0.0, 0.003]
-    table = model.geom("table").id
-    share = {}
-    for fit in (False, True):
+    table, rig = model.geom("table").id, robot_geoms(model)
+    wider = RobotMask(model, rig, margin=0.02)
+    shares = {}
+    for fit, m in ((False, mask), (True, mask), (True, wider)):
         cloud = cam.point_cloud(data, rgb, depth, CloudSpec(n_points=128, table_fit=fit), np.random.default_rng(0),
-                                lambda p: mask(p, data), cam_to_world=wrong)
-        share[fit] = np.mean(pixel_geoms(cloud, depth, cam, data, segment, pose=wrong) == table)
-    assert share[False] > 0.3 and share[True] == 0.0, share
+                                lambda p: m(p, data), cam_to_world=wrong)
+        geoms = pixel_geoms(cloud, depth, cam, data, segment, pose=wrong)
+        shares[fit, m.margin] = (np.mean(geoms == table), np.mean(np.isin(geoms, rig)))
+    assert shares[False, 0.01][0] > 0.3 and shares[True, 0.01][0] == 0.0, shares
+    # ... and the arms' points, shifted by the error off their kinematic model, pass a 1 cm margin, not a 2 cm one
+    assert shares[True, 0.01][1] > 0.1 and shares[True, 0.02] == (0.0, 0.0), shares

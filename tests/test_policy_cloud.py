@@ -92,12 +92,12 @@ def test_the_cloud_checkpoint_runs_in_lerobot_eval_and_is_refused_without_clouds
 
 
 def test_generate_with_a_real_cameras_depth(bench, tmp_path):
-    """`generate --depth-noise`: the clouds a real camera gives, from the same simulation as the exact ones (the
-    bench's dataset above: its episode 0 is clean, N = 1, from the same seed)."""
+    """`generate --depth-noise --cloud-robot-margin 0.02`: the clouds a real camera gives, from the same simulation
+    as the exact ones (the bench's dataset above: its episode 0 is clean, N = 1, from the same seed)."""
     out, _ = bench
     root = tmp_path / "noisy"
     run(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 1, "--cloud-only", "--depth-noise",
-        "--image-size", 64, "--n-points", 64, "--root", root, "--repo-id", "local/noisy", "--workers", 1)
+        "--cloud-robot-margin", 0.02, "--image-size", 64, "--n-points", 64, "--root", root, "--repo-id", "local/noisy", "--workers", 1)
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     noisy = LeRobotDataset("local/noisy", root=root)
@@ -110,7 +110,9 @@ def test_generate_with_a_real_cameras_depth(bench, tmp_path):
               for i in frames[::20]]
     assert all(differ)
     record = json.loads((root / "meta" / "cyclemanip.json").read_text())
-    assert record["plan"]["depth_noise"] is True and "Noisy depth" in (root / "README.md").read_text()
+    assert record["plan"]["depth_noise"] is True and record["plan"]["robot_margin"] == 0.02
+    card = (root / "README.md").read_text()
+    assert "Noisy depth" in card and "within 2 cm of the arms" in card
     # a state-only dataset renders no depth to make noisy: refused, nothing written
     proc = refused(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 1, "--state-only",
                    "--depth-noise", "--root", tmp_path / "state", "--repo-id", "local/state")

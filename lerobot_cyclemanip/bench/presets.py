@@ -38,6 +38,7 @@ class Preset:
     cloud_only: bool = False  # datasets of what a robot has: the point cloud, no video and no object state
     async_envs: bool | None = None  # evaluation envs in worker processes; None: when they render (not state only)
     depth_noise: bool = False  # datasets and evaluations through a real camera's depth (generate --depth-noise)
+    robot_margin: float = 0.01  # m, the cloud's robot removal in datasets and evaluations (--cloud-robot-margin)
     noise: float = 0.0  # > 0: part of the demonstrations are noise-injected (cyclemanip generate --noise)
     noise_fraction: float = 1.0  # ...this share of them
     parallel: int = 1  # trainings (each followed by its evaluation) run at the same time
@@ -197,11 +198,11 @@ PRESETS = {
                     diffusion=[*_DIFFUSION_COMMON], act=[*_ACT_COMMON]),
 }
 
-# The lever for a camera that is not perfect (issue 27 part 6): the cpu_cloud checkpoint, trained on exact clouds,
-# did 20.8% under `--env.depth_noise=true` (docs/results.md), most failures missing the grasp by the calibration
-# error. The same preset with the noisy depth in its datasets and its validation and evaluation envs.
-PRESETS["cpu_cloud_noisy"] = replace(PRESETS["cpu_cloud"], depth_noise=True)
-PRESETS["smoke_cloud_noisy"] = replace(PRESETS["smoke_cloud"], depth_noise=True)
+# A camera that is not perfect (issue 27 part 6): the cpu_cloud checkpoint, trained on exact clouds, did 20.8% under
+# `--env.depth_noise=true` with a flat crop, 45.8% with the crop above the fitted table plane (now the default) and
+# 60.4% with a 2 cm robot margin besides (docs/results.md). The same preset with the noisy depth and the 2 cm margin
+# in its datasets and in its validation and evaluation envs.
+PRESETS["cpu_cloud_noisy"] = replace(PRESETS["cpu_cloud"], depth_noise=True, robot_margin=0.02)
 
 
 def method_flags(method: str, preset: Preset) -> list[str]:

@@ -12,7 +12,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from lerobot_cyclemanip.bench.extrapolate import EXTRAPOLATE_DIR, run_extrapolation
-from lerobot_cyclemanip.bench.presets import COST_RANK, EVAL_ONLY, METHODS, PRESETS, method_flags
+from lerobot_cyclemanip.bench.presets import COST_RANK, EVAL_ONLY, METHODS, PRESETS, Preset, method_flags
 from lerobot_cyclemanip.bench.report import logged_params, plot, training_curve, write_results
 from lerobot_cyclemanip.bench.steps import (
     choose_ensemble_coeff,
@@ -76,8 +76,11 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
     if previous.exists():
         old = json.loads(previous.read_text())
 
+        # a field added since that folder was made has its default there
+        defaults = asdict(Preset(demos=0, steps=0, batch_size=0, eval_episodes=0))
+
         def trained(s: dict) -> dict:  # what datasets and trainings depend on; evaluations record their own
-            return {k: v for k, v in s.items() if k not in EVAL_ONLY}
+            return {k: v for k, v in {**defaults, **s}.items() if k not in EVAL_ONLY}
 
         if (old["preset"], trained(old["settings"])) != (preset_name, trained(settings["settings"])):
             raise SystemExit(f"error: {out} holds a bench with other settings (preset {old['preset']!r}); "

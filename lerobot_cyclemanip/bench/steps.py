@@ -45,6 +45,8 @@ def dataset_for(task: str, out: Path, preset: Preset) -> Path:
         cmd.append("--cloud-only")
     if preset.depth_noise:
         cmd.append("--depth-noise")
+    if preset.robot_margin != 0.01:
+        cmd += ["--cloud-robot-margin", str(preset.robot_margin)]
     if preset.noise > 0:
         cmd += ["--noise", str(preset.noise), "--noise-fraction", str(preset.noise_fraction)]
     _run(cmd, out / "datasets" / f"{task}.log")
@@ -126,6 +128,8 @@ def eval_run(task: str, ckpt: Path, ev: Path, log: Path, preset: Preset, episode
         flags.append(f"--env.episode_length={preset.episode_length}")
     if preset.depth_noise:
         flags.append("--env.depth_noise=true")
+    if preset.robot_margin != 0.01:
+        flags.append(f"--env.cloud_robot_margin={preset.robot_margin}")
     _run([str(BIN / "cyclemanip"), "eval", *flags], log, preset.threads)
     record.write_text(json.dumps(execution))
     return json.loads((ev / "cycle_metrics.json").read_text())
