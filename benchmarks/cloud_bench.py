@@ -15,7 +15,8 @@ and mid-cycle (the first frame after the expert's first counted cycle), for thre
   * `real camera, flat crop` and `real camera, table fit`: the env's cloud from the depth a real camera gives
     (gym_cyclemanip/depth_noise.py: range-dependent noise, missing pixels, a calibration error of up to 3 mm and
     1 degree, drawn from the seed), cropped above the nominal table height or above the table plane fitted to the
-    frame (CloudSpec.table_fit, the default now).
+    frame (CloudSpec.table_fit, the default now), and the latter with a 2 cm robot-mask margin (the error shifts
+    the arms' points off their kinematic model).
 Which geom a point shows comes from MuJoCo's segmentation render of the same frame, not from the cloud code.
 Part 2, per task: the milliseconds per frame of rendering and of each step of the cloud (same frames, one run).
 `--no-training` skips part 3 and keeps the training step costs of the previous run (its date stays in the json).
@@ -54,14 +55,15 @@ BIN = Path(sys.executable).parent
 OLD_CROP = ((-0.6, 0.6), (-0.45, 0.45), (TABLE_Z - 0.005, TABLE_Z + 0.8))  # the crop before issue 27
 
 
-def variants(n_points: int) -> dict[str, tuple[CloudSpec, bool, bool]]:
-    """name -> (spec, robot removed, real camera)"""
+def variants(n_points: int) -> dict[str, tuple[CloudSpec, float | None, bool]]:
+    """name -> (spec, robot mask margin (None: the robot is kept), real camera)"""
     return {"table kept, uniform": (CloudSpec(n_points=n_points, crop=OLD_CROP, voxel=None, sampling="uniform",
-                                              table_fit=False), False, False),
-            "above table, fps": (CloudSpec(n_points=n_points, table_fit=False), False, False),
-            "above table, robot removed, fps": (CloudSpec(n_points=n_points, table_fit=False), True, False),
-            "real camera, flat crop": (CloudSpec(n_points=n_points, table_fit=False), True, True),
-            "real camera, table fit": (CloudSpec(n_points=n_points), True, True)}
+                                              table_fit=False), None, False),
+            "above table, fps": (CloudSpec(n_points=n_points, table_fit=False), None, False),
+            "above table, robot removed, fps": (CloudSpec(n_points=n_points, table_fit=False), 0.01, False),
+            "real camera, flat crop": (CloudSpec(n_points=n_points, table_fit=False), 0.01, True),
+            "real camera, table fit": (CloudSpec(n_points=n_points), 0.01, True),
+            "real camera, table fit, 2 cm robot margin": (CloudSpec(n_points=n_points), 0.02, True)}
 
 
 def mid_cycle(env) -> bool:
@@ -92,12 +94,12 @@ def frame_shares(base, size: int, n_points: int, seed: int) -> dict[str, float]:
     real = (noise.frame(depth, rng), noise.calibration(exact[1], rng))  # a real camera's frame and calibration
     frames = {False: (*exact, *unproject(exact[0], cam.intrinsics, exact[1])),
               True: (*real, *unproject(real[0], cam.intrinsics, real[1]))}
-    mask = RobotMask(model, list(rig))
     out = {}
-    for name, (spec, remove, noisy) in variants(n_points).items():
+    for name, (spec, margin, noisy) in variants(n_points).items():
         frame, pose, xyz, pix = frames[noisy]
+        mask = RobotMask(model, list(rig), margin=margin) if margin is not None else None
         cloud = depth_to_cloud(frame, cam.intrinsics, pose, spec, np.random.default_rng(seed),
-                               rgb=rgb, exclude=(lambda p: mask(p, data)) if remove else None, empty="zeros")
+                               rgb=rgb, exclude=(lambda p: mask(p, data)) if mask is not None else None, empty="zeros")
         # the pixel each point came from (points are exact unprojections of pixels, with the pose they were made with)
         nearest = np.argmin(((cloud[:, None, :3] - xyz[None]) ** 2).sum(-1), axis=1)
         geoms = segment[pix[nearest]]

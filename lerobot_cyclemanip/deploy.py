@@ -133,7 +133,8 @@ def cloud_step(robot, policy_cfg, calibration=None):
         calibration = robot.cameras[cam].calibration()
     n_points = policy_cfg.input_features[CLOUD_KEY].shape[0]
     return DepthToCloudStep(calibration=calibration.to_dict(), depth_key=f"observation.images.{cam}_depth",
-                            color_key=f"observation.images.{cam}", n_points=n_points, depth_unit="mm")
+                            color_key=f"observation.images.{cam}", n_points=n_points, depth_unit="mm",
+                            robot_margin=getattr(policy_cfg, "cloud_robot_margin", 0.01))
 
 
 def observation_frame(obs: dict, robot, needs_ee: bool, clouds=None) -> dict[str, np.ndarray]:

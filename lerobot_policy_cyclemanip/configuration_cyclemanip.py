@@ -115,6 +115,11 @@ class CycleManipConfig(DiffusionConfig):
     # high_overhead_key are made from it with the dataset's camera calibration (lerobot_cyclemanip/depth_cloud.py),
     # in training and wherever the policy meets depth instead of clouds. None: the dataset has the clouds.
     depth_key: str | None = None
+    # The robot-mask margin (m) of the clouds the policy learns from: wherever clouds are made for it from depth
+    # (a recorded RGB-D dataset, `cyclemanip deploy`) points this near the rig's kinematic model are the rig's.
+    # 0.02 for a camera whose calibration is off by about a degree (docs/results.md); the env's and generate's
+    # clouds take theirs from --env.cloud_robot_margin / --cloud-robot-margin.
+    cloud_robot_margin: float = 0.01
 
     # ---- cost-aware history sampling (paper §3, "Effective Historical Perception") -----------------
     use_history: bool = True  # False: a short window only, no low-dim history, no progress head (DP3-like)

@@ -77,6 +77,7 @@ class CycleManipHistoryStep(ProcessorStep):
     progress_bins: int = 10
     horizon: int = 0  # > 0: also attach the action chunk (the config asks the loader for the current frame only)
     depth_key: str | None = None  # the clouds are made from this depth video (recorded RGB-D datasets)
+    cloud_robot_margin: float = 0.01  # ... with this robot-mask margin (CycleManipConfig.cloud_robot_margin)
 
     def __post_init__(self):
         self._store: EpisodeHistoryStore | None = None
@@ -92,7 +93,8 @@ class CycleManipHistoryStep(ProcessorStep):
                    high_sampling=config.high_sampling, max_history=config.max_history,
                    n_recent=config.n_recent, num_points=config.num_points,
                    point_channels=6 if config.use_pc_color else 3, progress_bins=config.progress_bins,
-                   horizon=config.horizon, depth_key=config.depth_key)
+                   horizon=config.horizon, depth_key=config.depth_key,
+                   cloud_robot_margin=config.cloud_robot_margin)
 
     def store(self) -> EpisodeHistoryStore:
         if self._store is None:
@@ -105,7 +107,8 @@ class CycleManipHistoryStep(ProcessorStep):
                 from lerobot_cyclemanip.depth_cloud import clouds_from_depth_video
 
                 clouds = clouds_from_depth_video(self.dataset_root, self.repo_id or "local/dataset",
-                                                 depth_cloud_step(self.dataset_root, self.depth_key, self.num_points))
+                                                 depth_cloud_step(self.dataset_root, self.depth_key, self.num_points,
+                                                                  self.cloud_robot_margin))
                 self._store.points = np.ascontiguousarray(clouds[:, :, : self.point_channels])
             if self.high_is_image:
                 self._video = VideoHistory(self.dataset_root, self.repo_id or "local/dataset",
@@ -156,14 +159,14 @@ class CycleManipHistoryStep(ProcessorStep):
         return features  # per-frame features are unchanged; only a time axis is added in training
 
 
-def depth_cloud_step(root, depth_key: str, n_points: int):
+def depth_cloud_step(root, depth_key: str, n_points: int, robot_margin: float = 0.01):
     """The depth -> cloud step of a recorded RGB-D dataset: its camera calibration, its colour video of the same
     camera if it has one (`<camera>` for `<camera>_depth`)."""
     from lerobot_cyclemanip.depth_cloud import DepthToCloudStep, dataset_calibration
 
     color = depth_key[: -len("_depth")] if depth_key.endswith("_depth") else None
     return DepthToCloudStep(calibration=dataset_calibration(root).to_dict(), depth_key=depth_key, color_key=color,
-                            n_points=n_points, depth_unit="mm")
+                            n_points=n_points, robot_margin=robot_margin, depth_unit="mm")
 
 
 def make_cyclemanip_pre_post_processors(config: CycleManipConfig, dataset_stats=None, dataset_meta=None):

@@ -202,7 +202,8 @@ PRESETS = {
 # `--env.depth_noise=true` with a flat crop, 45.8% with the crop above the fitted table plane (now the default) and
 # 60.4% with a 2 cm robot margin besides (docs/results.md). The same preset with the noisy depth and the 2 cm margin
 # in its datasets and in its validation and evaluation envs.
-PRESETS["cpu_cloud_noisy"] = replace(PRESETS["cpu_cloud"], depth_noise=True, robot_margin=0.02)
+PRESETS["cpu_cloud_noisy"] = replace(PRESETS["cpu_cloud"], depth_noise=True, robot_margin=0.02,
+                                     cyclemanip=[*PRESETS["cpu_cloud"].cyclemanip, "--policy.cloud_robot_margin=0.02"])
 
 
 def method_flags(method: str, preset: Preset) -> list[str]:
