@@ -10,6 +10,7 @@ from conftest import episode_setup, play, segments_before, segments_from
 
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.piper import GRIPPER_MAX
+from gym_cyclemanip.tasks.block_hammering import STRIKE_LIFT, STRIKE_PRESS
 from gym_cyclemanip.workcell import home_joint_vector
 
 SEEDS = (0, 1, 2)
@@ -71,7 +72,7 @@ def test_tremor_without_a_real_cycle_counts_zero(task, seed):
     rng = np.random.default_rng(seed)
     if task == "block_hammering":
         # Hover 2.5 cm above the block and tremble (a few mm at the head) for 4 s.
-        centre = wp["down"] + (0.033 / 0.068) * (wp["up"] - wp["down"])
+        centre = wp["down"] + ((STRIKE_PRESS + 0.025) / (STRIKE_PRESS + STRIKE_LIFT)) * (wp["up"] - wp["down"])
     else:
         centre = wp[rest]  # held up, upright, with +-1 degree wrist tremor
     tremor = [Segment(t.joint_target(centre, 0.0), 10, "settle")]  # glide there first

@@ -21,7 +21,11 @@ from gym_cyclemanip.tasks.base import CyclicTask
 HANDLE_HALF = 0.012  # half thickness of the square handle
 GRASP_ABOVE_CENTRE = 0.022  # tcp above the handle's centre line, so the pads clear the table by ~4 mm
 STRIKE_LIFT = 0.06  # the expert raises the head this far above the block between strikes
-STRIKE_PRESS = 0.008  # ...and drives it this far "into" the block so that contact is certain
+# ...and drives it this far "into" the block so that contact is certain. Deeper presses turn the hammer in the
+# fingers, head end up, and later strikes then fall short: the handle's pitch after the first strike was a
+# median 0.7 / 1.7 / 6.6 / 12.5 degrees at 5 / 8 / 12 / 20 mm (benchmarks/hammer_strike_depth.py --policy expert,
+# 24 seeds); 5 mm keeps every strike in contact (rest_bench: 100% at 0 and 5 mrad, as with 8 mm).
+STRIKE_PRESS = 0.005
 HALF_STRIKE_STEPS = 6  # 0.3 s down, 0.3 s up
 REARM_HEIGHT = 0.01
 NEAR_MARGIN = 0.02  # closer than this (bounding spheres) to the block, contacts are sampled per substep
