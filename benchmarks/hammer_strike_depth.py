@@ -1,7 +1,8 @@
 """Why a block-hammering policy counts too few: its down-strokes against the counted strikes.
 
     python benchmarks/hammer_strike_depth.py --seeds 24 --out docs/hammer_strokes_state.json   # the state checkpoint
-    python benchmarks/hammer_strike_depth.py --policy checkpoints/cloud/block_hammering --seeds 24 --out docs/hammer_strokes_cloud.json
+    python benchmarks/hammer_strike_depth.py --policy checkpoints/cloud/block_hammering --seeds 24 --out docs/hammer_strokes_cloud_5mm.json
+    (docs/hammer_strokes_cloud.json: the same command on the first cloud checkpoint, 8 mm data, commit 9ee187b)
     python benchmarks/hammer_strike_depth.py --policy expert --seeds 24 --strike-press 0.008   # docs/hammer_press_sweep.json
 
 Runs the policy on seeds 1000.. (as lerobot-eval does: the same N per seed) with the env its config asks
