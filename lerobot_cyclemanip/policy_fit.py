@@ -4,8 +4,8 @@ A checkpoint of one task run on another dies deep inside the model (`RuntimeErro
 must match the size of tensor b (16)`), after the envs were built. `cyclemanip eval` asks `misfit` first and
 refuses with what the checkpoint reads, what the env gives, the task the checkpoint was trained on and the
 shipped checkpoint to use instead. The 1-D inputs are compared (joints, end-effector poses, object state: that
-each exists and has the checkpoint's size), and, for the object state, the task (each task lays out its own
-bodies). Images and clouds are checked only for being there, and only those a `cyclemanip` policy reads (its
+each exists and has the checkpoint's size), and the task the checkpoint learned (each task lays out its own
+bodies in the object state; a cloud policy fits every task's shapes, and learned one task's motion). Images and clouds are checked only for being there, and only those a `cyclemanip` policy reads (its
 high-overhead key): a policy's config lists every feature of its dataset, including those it does not read (the
 point-cloud cyclemanip of an all-observation dataset lists the head camera), and policies resize and sample them.
 """
@@ -80,6 +80,9 @@ def misfit(policy_dir: Path, env_task_id: str, obs_type: str = "state") -> str |
         # the same size is no fit: each task lays out its own bodies (environment_state_names)
         problems.append(f"  {state}: the policy reads {task}'s object state, the env gives {env_task}'s "
                         f"({', '.join(environment_state_names(env_task)[:2])}, ...)")
+    elif task and task != env_task and not problems:
+        # a cloud (or joints-only) policy fits any task's shapes, yet it learned one task's motion and counts
+        problems.append(f"  the policy learned {task}'s demonstrations; the env runs {env_task}")
     if not problems:
         return None
     lines = [f"--policy.path={policy_dir}" + (f" (trained on {task})" if task else "") +
@@ -91,7 +94,7 @@ def misfit(policy_dir: Path, env_task_id: str, obs_type: str = "state") -> str |
         advice.append(f"pass --env.obs_type={view}")
     if task and task != env_task:
         advice.append(f"evaluate it on --env.task={task_class(task).gym_id}")
-    shipped = None if missing_views else _shipped_checkpoint(env_task)
+    shipped = None if missing_views else _shipped_checkpoint(env_task, obs_type)
     if shipped is not None and shipped.resolve() != Path(policy_dir).resolve():
         advice.append(f"evaluate --policy.path={shipped} on {env_task_id}")
     if advice:
@@ -99,10 +102,17 @@ def misfit(policy_dir: Path, env_task_id: str, obs_type: str = "state") -> str |
     return "\n".join(lines)
 
 
-def _shipped_checkpoint(task: str) -> Path | None:
+# The shipped checkpoints that read what each --env.obs_type gives (checkpoints/cpu: object state; cloud: clouds).
+_KINDS_FOR_OBS = {"state": ["cpu"], "point_cloud": ["cloud"], "all": ["cloud", "cpu"]}
+
+
+def _shipped_checkpoint(task: str, obs_type: str) -> Path | None:
+    """The shipped checkpoint of `task` that fits the env's observations, if any."""
     from lerobot_cyclemanip.showcase import checkpoint
 
-    try:
-        return checkpoint(task)
-    except FileNotFoundError:
-        return None
+    for kind in _KINDS_FOR_OBS.get(obs_type, []):
+        try:
+            return checkpoint(task, kind)
+        except FileNotFoundError:
+            continue
+    return None

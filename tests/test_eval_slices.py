@@ -81,6 +81,15 @@ def test_a_checkpoint_of_another_task_is_refused_before_anything_runs(tmp_path):
     err = refused("--env.task=RollerRolling-v0")
     assert "(trained on bottle_shaking) does not fit --env.task=RollerRolling-v0" in err
     assert "the policy reads bottle_shaking's object state, the env gives roller_rolling's" in err
+    # the shipped checkpoint it points to reads what the env gives: the cloud one for --env.obs_type=point_cloud
+    cloud = CKPT.parents[1] / "cloud" / "bottle_shaking"
+    out = tmp_path / "cloud_eval"
+    proc = subprocess.run([str(BIN / "cyclemanip"), "eval", f"--policy.path={cloud}", "--env.task=BlockHammering-v0",
+                           "--env.obs_type=point_cloud", f"--output_dir={out}", "--eval.n_episodes=1"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and not out.exists() and "Nothing was run." in proc.stderr
+    assert "the policy learned bottle_shaking's demonstrations; the env runs block_hammering" in proc.stderr
+    assert f"evaluate --policy.path={cloud.parent / 'block_hammering'} on BlockHammering-v0" in proc.stderr
     # and `cyclemanip --help` lists eval beside the other commands
     helped = subprocess.run([str(BIN / "cyclemanip"), "--help"], capture_output=True, text=True, timeout=60).stdout
     assert "eval" in helped.split("positional arguments")[1] and "Suc, Cyc" in helped
