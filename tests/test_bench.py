@@ -8,6 +8,7 @@ tests/test_policy_state.py."""
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -152,6 +153,26 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     # a later choice of the trained coefficient leaves no stale as-trained evaluation behind
     assert evaluate_as_trained("block_hammering", "act", act, out, PRESETS["smoke"], chosen=0.01) is None
     assert not again.exists()
+
+    # A training carried on in a copy of its folder (a longer preset's run from this one's checkpoint, or a
+    # folder moved since): it resumes from the copy's last checkpoint and writes there, not where it started.
+    from dataclasses import replace
+
+    from lerobot_cyclemanip.bench.steps import train
+
+    moved = tmp_path / "moved"
+    (moved / "train" / "block_hammering").mkdir(parents=True)
+    shutil.copytree(out / "train" / "block_hammering" / "act", moved / "train" / "block_hammering" / "act",
+                    symlinks=True)
+    shutil.copytree(out / "datasets" / "block_hammering", moved / "datasets" / "block_hammering")
+    longer = train("block_hammering", "act", moved / "datasets" / "block_hammering", moved,
+                   replace(PRESETS["smoke"], steps=6))
+    assert longer == moved / "train" / "block_hammering" / "act" / "checkpoints" / "000006" / "pretrained_model"
+    assert (longer / "model.safetensors").exists()
+    assert not (out / "train" / "block_hammering" / "act" / "checkpoints" / "000006").exists()
+    state = longer.parent / "training_state"
+    assert json.loads((state / "training_step.json").read_text())["step"] == 6
+    assert "resum" in (moved / "train" / "block_hammering" / "act.log").read_text().lower()
 
 
 def test_outcomes_separate_grasping_from_counting():

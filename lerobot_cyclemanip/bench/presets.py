@@ -43,6 +43,7 @@ class Preset:
     noise_fraction: float = 1.0  # ...this share of them
     parallel: int = 1  # trainings (each followed by its evaluation) run at the same time
     threads: int | None = None  # torch threads per training / evaluation (None: torch's default)
+    train_seed: int = 1000  # lerobot-train's --seed (initial weights, batch order); another one repeats a run
     # methods run only on some tasks (the diffusion-head row costs a lot at this budget: one task shows it)
     method_tasks: dict[str, list[str]] = field(default_factory=dict)
     # How a policy that smooths overlapping chunks (temporal ensembling: cyclemanip's cpu_state, ACT) executes
@@ -204,6 +205,15 @@ PRESETS = {
 # in its datasets and in its validation and evaluation envs.
 PRESETS["cpu_cloud_noisy"] = replace(PRESETS["cpu_cloud"], depth_noise=True, robot_margin=0.02,
                                      cyclemanip=[*PRESETS["cpu_cloud"].cyclemanip, "--policy.cloud_robot_margin=0.02"])
+
+# Issue 27's first lever for block hammering from clouds (72.9% at 14,000 steps, the goal 85%): the same run carried
+# on to the end of its cosine, 28,000 steps annealed to zero, as the state preset's 28,000-step run was
+# (docs/results_cpu_28k.md). The schedule flags already put the horizon at 28,000, so a bench folder holding the
+# cpu_cloud training resumes it from step 14,000 instead of starting over.
+PRESETS["cpu_cloud_28k"] = replace(PRESETS["cpu_cloud"], steps=2 * CPU_STEPS)
+# The same run from another training seed (initial weights and batch order; the data and every evaluation seed
+# unchanged): how far two trainings of one recipe differ, beside the rows that compare recipes.
+PRESETS["cpu_cloud_seed1001"] = replace(PRESETS["cpu_cloud"], train_seed=1001)
 
 
 def method_flags(method: str, preset: Preset) -> list[str]:

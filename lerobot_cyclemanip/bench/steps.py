@@ -78,14 +78,17 @@ def train(task: str, method: str, root: Path, out: Path, preset: Preset, device:
     memory = ["-c", _TRAIN_WRAPPER, str(out / "train" / task / f"{method}.memory.json")]
     if last.exists():  # cut off earlier: continue from the last checkpoint
         print(f"[bench] resuming {method} on {task}", flush=True)
-        args = [f"--config_path={last / 'train_config.json'}", "--resume=true", f"--steps={preset.steps}"]
+        # The saved config names the folders the run started in; a bench folder copied or moved since (one
+        # preset's run carried on in another's folder, as cpu_cloud_28k does) must write here and read its data.
+        args = [f"--config_path={last / 'train_config.json'}", "--resume=true", f"--steps={preset.steps}",
+                f"--output_dir={run_dir}", f"--dataset.root={root}"]
     else:
         shutil.rmtree(run_dir, ignore_errors=True)  # a run without any checkpoint has nothing to keep
         print(f"[bench] training {method} on {task} for {preset.steps} steps", flush=True)
         args = [*method_flags(method, preset), f"--dataset.repo_id=local/bench_{task}", f"--dataset.root={root}",
                 f"--output_dir={run_dir}", f"--steps={preset.steps}", f"--batch_size={preset.batch_size}",
                 f"--save_freq={min(preset.save_freq, preset.steps)}", f"--log_freq={max(1, preset.steps // 50)}",
-                "--num_workers=0", "--policy.push_to_hub=false", f"--policy.device={device}", "--seed=1000"]
+                "--num_workers=0", "--policy.push_to_hub=false", f"--policy.device={device}", f"--seed={preset.train_seed}"]
     _run([sys.executable, *memory, *args], log, preset.threads)
     return final
 
