@@ -219,6 +219,12 @@ def _bench_methods() -> tuple[str, ...]:
     return METHODS
 
 
+def _bench_presets() -> tuple[str, ...]:
+    from lerobot_cyclemanip.bench.presets import PRESETS
+
+    return tuple(PRESETS)
+
+
 def _bench(args) -> int:
     from lerobot_cyclemanip.bench.run import run_bench
 
@@ -336,7 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="train and evaluate CycleManip and LeRobot's policies side by side")
     b.add_argument("--tasks", default="bottle_shaking,block_hammering", help="comma-separated task names")
     b.add_argument("--methods", default=",".join(_bench_methods()), help="comma-separated methods")
-    b.add_argument("--preset", default="cpu", help="smoke | cpu | paper")
+    b.add_argument("--preset", default="cpu", help=" | ".join(_bench_presets()))
     b.add_argument("--out", required=True, help="results folder; rerunning with it resumes")
     b.add_argument("--device", default="cpu", help="torch device for training and evaluation")
     b.add_argument("--extrapolate", metavar="LO-HI",
