@@ -6,7 +6,14 @@ deep-copies the dataset's Features: measured on the cpu preset's state-only data
 diffusion's queries, most of a training step (benchmarks/loader_bench.py, docs/benchmarks.md). `install()` replaces that one method of
 LeRobot's DatasetReader with a gather from the non-video columns read once into memory (about 4 B per value:
 20 MB for 115k frames of 14 + 16 + 14 values), 0.5 ms per sample, and returns exactly the tensors LeRobot's
-path does (dtype, shape, values; tested). Video keys, the per-frame row and everything else stay LeRobot's.
+path does (dtype, shape, values; tested).
+
+The per-frame row (`hf_dataset[idx]`, every sample's first read) goes the same way: HF datasets formats it through
+Python lists and LeRobot's transform makes one tensor per value, 2 ms per sample of the cpu_cloud preset's data
+(128 x 6 cloud values per frame), 0.13 s of a 0.25 s training step at batch 64. The loaded HF dataset then answers
+integer indices from the same in-memory columns (all numeric columns, about 4 B per value: 0.4 GB for the 122k
+frames of a 128-point cloud dataset; a dataset whose columns would pass ROW_CACHE_MAX_BYTES stays on LeRobot's
+path). Video keys and everything else stay LeRobot's.
 
 Used by `cyclemanip bench` for every method's training (so that no method pays more for its loader than
 another), and by hand as `python -m lerobot_cyclemanip.column_cache <lerobot-train arguments>`.
@@ -16,12 +23,16 @@ from __future__ import annotations
 
 import sys
 
+import datasets
+import numpy as np
 import pyarrow as pa
 import torch
 
 from lerobot_policy_cyclemanip.history_store import _column_to_numpy
 
 _ORIGINAL = None
+_ORIGINAL_GET_ITEM = None
+ROW_CACHE_MAX_BYTES = 4 * 2**30  # per dataset; larger ones keep LeRobot's row path
 
 
 def _columns(reader, key: str) -> torch.Tensor | None:
@@ -64,24 +75,94 @@ def _query_hf_dataset(self, query_indices: dict[str, list[int]]) -> dict:
     return result
 
 
+def _dense(table: pa.Table, key: str) -> np.ndarray:
+    """A numeric column, nested lists flattened, as (rows, values) in its own dtype (ints stay exact)."""
+    col = table[key].combine_chunks()
+    values = getattr(col, "storage", col)  # HF datasets' Array2D extension type wraps plain lists
+    while pa.types.is_list(values.type) or pa.types.is_fixed_size_list(values.type):
+        values = values.flatten()
+    return values.to_numpy(zero_copy_only=False).reshape(len(col), -1)
+
+
+def _row_columns(hf: datasets.Dataset, first: dict) -> dict[str, torch.Tensor] | None:
+    """Every column of `hf`, shaped and typed as LeRobot's row `first` holds it; None when one of them is not a
+    dense numeric array or they would take more than ROW_CACHE_MAX_BYTES."""
+    if not all(isinstance(v, torch.Tensor) for v in first.values()):
+        return None
+    table = hf.data.table
+    if sum(table[k].nbytes for k in first) > ROW_CACHE_MAX_BYTES:
+        return None
+    if hf._indices is not None:  # an episode subset: its rows only
+        table = table.take(hf._indices.column(0))
+    columns = {}
+    for key, like in first.items():
+        try:
+            dense = np.require(_dense(table.select([key]), key), requirements="W")  # Arrow's buffers are read-only
+            values = torch.from_numpy(dense).to(like.dtype)
+            columns[key] = values.reshape(len(table), *like.shape)
+        except (pa.ArrowInvalid, pa.ArrowNotImplementedError, ValueError, RuntimeError, TypeError):
+            return None
+    return columns
+
+
+class _RowsFromMemory(datasets.Dataset):
+    """A loaded HF dataset whose integer rows come from `_cyclemanip_rows` (set by `_serve_rows`)."""
+
+    def __getitem__(self, key):
+        rows = self.__dict__.get("_cyclemanip_rows")
+        if rows is not None and isinstance(key, (int, np.integer)):
+            n = len(next(iter(rows.values())))
+            if -n <= key < n:  # out of range: HF's own error
+                return {k: v[key].clone() for k, v in rows.items()}  # a copy: callers may change it in place
+        return super().__getitem__(key)
+
+
+def _serve_rows(reader) -> None:
+    hf = reader.hf_dataset
+    if hf is None or type(hf) is not datasets.Dataset or len(hf) == 0:
+        return  # not loaded, already served, or something else
+    first = hf[0]
+    rows = _row_columns(hf, first)
+    checks = [0, len(hf) // 2, len(hf) - 1]  # the layout must give LeRobot's rows exactly
+    if rows is None or not all(_same(hf[i], {k: v[i] for k, v in rows.items()}) for i in checks):
+        return
+    hf._cyclemanip_rows = rows
+    hf.__class__ = _RowsFromMemory  # the same object (identity, attributes); only integer rows change
+
+
+def _same(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]) for k in a)
+
+
+def _get_item(self, idx) -> dict:
+    _serve_rows(self)
+    return _ORIGINAL_GET_ITEM(self, idx)
+
+
 def install() -> None:
-    """Replace LeRobot's DatasetReader._query_hf_dataset in this process (idempotent)."""
-    global _ORIGINAL
+    """Replace LeRobot's DatasetReader._query_hf_dataset and route its row reads through memory, in this process
+    (idempotent)."""
+    global _ORIGINAL, _ORIGINAL_GET_ITEM
     from lerobot.datasets.dataset_reader import DatasetReader
 
     if _ORIGINAL is None:
         _ORIGINAL = DatasetReader._query_hf_dataset
         DatasetReader._query_hf_dataset = _query_hf_dataset
+        _ORIGINAL_GET_ITEM = DatasetReader.get_item
+        DatasetReader.get_item = _get_item
 
 
 def uninstall() -> None:
-    """Put LeRobot's own method back."""
-    global _ORIGINAL
+    """Put LeRobot's own methods back (datasets already served keep their rows; they are the same rows)."""
+    global _ORIGINAL, _ORIGINAL_GET_ITEM
     from lerobot.datasets.dataset_reader import DatasetReader
 
     if _ORIGINAL is not None:
         DatasetReader._query_hf_dataset = _ORIGINAL
-        _ORIGINAL = None
+        DatasetReader.get_item = _ORIGINAL_GET_ITEM
+        _ORIGINAL = _ORIGINAL_GET_ITEM = None
+_ORIGINAL_GET_ITEM = None
+ROW_CACHE_MAX_BYTES = 4 * 2**30  # per dataset; larger ones keep LeRobot's row path
 
 
 def main() -> None:

@@ -39,7 +39,10 @@ class PointCloudEncoder(nn.Module):
 
     def forward(self, points: Tensor) -> Tensor:
         """(..., N, C) points (already normalised) -> (..., out_dim)."""
-        return self.out(self.point_mlp(points).amax(dim=-2))
+        # max, not amax: the same values and (past the ReLU) the same gradients, and its backward is a scatter
+        # to the arg-max instead of amax's full-size comparison mask: 3.3x cheaper at (64, 4, 128, 128) on one
+        # core, 0.03 s of a cpu_cloud training step.
+        return self.out(self.point_mlp(points).max(dim=-2).values)
 
 
 class LowDimFrameEncoder(nn.Module):
