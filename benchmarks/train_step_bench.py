@@ -69,6 +69,7 @@ def main() -> None:
     if not (args.dataset / "meta" / "info.json").exists():
         parser.error(f"--dataset {args.dataset}: no LeRobotDataset there (meta/info.json); give a bench folder's "
                      "datasets/TASK")
+    args.out = args.out.resolve()  # the trees are compared by absolute path
     args.out.mkdir(parents=True, exist_ok=True)
     preset = PRESETS[args.preset]
     baseline = args.out / "baseline_src"

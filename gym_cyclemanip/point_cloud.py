@@ -262,14 +262,16 @@ class RobotMask:
     def __call__(self, points: np.ndarray, data) -> np.ndarray:
         centres = data.geom_xpos[self.geoms]
         # Only points within a geom's bounding sphere can be on it: one (M, G) test, then exact distances for
-        # those (point, geom) pairs only, all geoms at once (a loop over geoms cost 3x more at 224 px).
-        d = points[:, None] - centres[None]
-        near = np.einsum("mgk,mgk->mg", d, d) < (self.model.geom_rbound[self.geoms] + self.margin) ** 2
-        pi, gj = np.nonzero(near)
+        # those (point, geom) pairs only, all geoms at once (a loop over geoms cost 3x more at 224 px). The test
+        # is |p|^2 - 2 p.c + |c|^2 as one matrix product (3x cheaper than forming all M x G differences), with
+        # 1e-6 m^2 of slack for its rounding: it may let a few more pairs through, which the exact distances
+        # then reject, so the mask is the same.
+        sq = (points * points).sum(1)[:, None] - 2.0 * points @ centres.T + (centres * centres).sum(1)[None]
+        pi, gj = np.nonzero(sq < (self.model.geom_rbound[self.geoms] + self.margin) ** 2 + 1e-6)
         if pi.size == 0:
             return np.zeros(len(points), dtype=bool)
         rot = data.geom_xmat[self.geoms].reshape(-1, 3, 3)[gj]
-        local = np.einsum("nk,nkj->nj", d[pi, gj], rot)  # each point in its geom's frame
+        local = np.einsum("nk,nkj->nj", points[pi] - centres[gj], rot)  # each point in its geom's frame
         size, kind = self.model.geom_size[self.geoms][gj], self._types[gj]
         dist = np.full(len(pi), np.inf)
         sphere = kind == self._sphere
