@@ -105,7 +105,8 @@ def evaluation_episode(policy_path: Path, task: str, seed: int, save: str | None
             progress = policy.current_progress() if hasattr(policy, "current_progress") else None
             if progress is not None:
                 predicted.append(float(progress[0]))
-                rr.log("progress/predicted", rr.Scalars(predicted[-1]))
+                counts = getattr(policy.config, "progress_target", "episode") == "cycles"  # a count, not a fraction
+                rr.log("cycles/predicted" if counts else "progress/predicted", rr.Scalars(predicted[-1]))
             obs, _, terminated, truncated, info = env.step(action)
             rr.log("cycles/count", rr.Scalars(float(info["cycles_done"])))
             steps = t + 1

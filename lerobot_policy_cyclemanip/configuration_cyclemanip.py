@@ -34,6 +34,7 @@ HEADS = ("diffusion", "regression")
 # for min/max-normalised actions) would cut off real motions; the diffusion head clips them here instead.
 RELATIVE_CLIP = 4.0
 LANGUAGE_TEXTS = ("count", "full")
+PROGRESS_TARGETS = ("episode", "cycles")
 
 # The small preset: every entry replaces a field that is still at its paper default and was not named on the
 # command line (`--policy.X=...` wins, even when it gives the paper default back: `_cli_fields`). About 2 M
@@ -153,6 +154,11 @@ class CycleManipConfig(DiffusionConfig):
     # ---- the auxiliary progress head (paper §3, "Effective Historical Understanding") --------------
     use_progress_head: bool = True  # False: the "w/o Task" ablation
     progress_bins: int = 10  # classes of floor(10 (c + 1) / T)
+    # What the head predicts. episode: the paper's "current frame number divided by the maximum frame number",
+    # floor(bins (c + 1) / T) for frame c of an episode of T frames (a per-frame fraction of time, which for a
+    # count N also encodes how long N cycles take); cycles: the cycles completed before the frame (the dataset's
+    # `cycle.count`, clamped to bins - 1), the authors' `multi_task_counter` variant: the count itself.
+    progress_target: str = "episode"
     diffusion_loss_weight: float = 1.0
     progress_loss_weight: float = 0.1
 
@@ -238,6 +244,8 @@ class CycleManipConfig(DiffusionConfig):
             raise ValueError(f"language_encoder={self.language_encoder!r}: choose one of {LANGUAGE_ENCODERS}")
         if self.language_text not in LANGUAGE_TEXTS:
             raise ValueError(f"language_text={self.language_text!r}: choose one of {LANGUAGE_TEXTS}")
+        if self.progress_target not in PROGRESS_TARGETS:
+            raise ValueError(f"progress_target={self.progress_target!r}: choose one of {PROGRESS_TARGETS}")
         for name in ("n_high_frames", "max_history", "n_recent", "num_points", "history_patch", "progress_bins"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")

@@ -25,6 +25,8 @@ import pyarrow.parquet as pq
 
 from lerobot_cyclemanip.history_sampling import history_indices, progress_bins
 
+CYCLE_COUNT = "cycle.count"  # cycles completed before the frame (cyclemanip generate / annotate)
+
 
 def _column_to_numpy(table: pa.Table, key: str) -> np.ndarray:
     """A fixed-size-list or (nested) list column as a dense (rows, ...) float32 array."""
@@ -41,7 +43,7 @@ class EpisodeHistoryStore:
 
     def __init__(self, root: str | Path, history_key: str, recent_key: str, high_key: str | None,
                  num_points: int = 1024, point_channels: int = 3, action_key: str | None = None,
-                 high_is_lowdim: bool = False):
+                 high_is_lowdim: bool = False, cycle_counts: bool = False):
         self.root = Path(root)
         files = sorted((self.root / "data").glob("*/*.parquet"))
         if not files:
@@ -54,7 +56,12 @@ class EpisodeHistoryStore:
         missing = [k for k in keys if k not in schema.names]
         if missing:
             raise KeyError(f"dataset {self.root} has no column(s) {missing}; it has {schema.names}")
-        table = pa.concat_tables([pq.read_table(f, columns=["index", "episode_index", "frame_index", *keys])
+        labels = [CYCLE_COUNT] if cycle_counts else []
+        if cycle_counts and CYCLE_COUNT not in schema.names:
+            raise KeyError(f"--policy.progress_target=cycles trains the progress head on the dataset's per-frame "
+                           f"{CYCLE_COUNT!r}, which {self.root} does not have: label it with `cyclemanip annotate` "
+                           "(datasets from `cyclemanip generate` have it), or train with progress_target=episode")
+        table = pa.concat_tables([pq.read_table(f, columns=["index", "episode_index", "frame_index", *keys, *labels])
                                   for f in files])
         index = table["index"].to_numpy()
         order = np.argsort(index, kind="stable")
@@ -65,6 +72,7 @@ class EpisodeHistoryStore:
         self.episode_start = np.arange(len(index)) - self.frame_index
         _, inverse, counts = np.unique(episode, return_inverse=True, return_counts=True)
         self.episode_length = counts[inverse]
+        self.cycle_count = _column_to_numpy(table, CYCLE_COUNT)[order, 0].astype(np.int64) if cycle_counts else None
         lowdim = (history_key, recent_key, action_key) + ((high_key,) if high_is_lowdim else ())
         self.columns = {k: _column_to_numpy(table, k)[order] for k in lowdim if k}
         self.history_key, self.recent_key, self.action_key = history_key, recent_key, action_key
@@ -115,7 +123,12 @@ class EpisodeHistoryStore:
         rel = np.stack([history_indices(int(ti), k, strategy) for ti in t])
         return self.episode_start[index][:, None] + rel
 
-    def progress(self, index: np.ndarray, n_bins: int) -> np.ndarray:
+    def progress(self, index: np.ndarray, n_bins: int, target: str = "episode") -> np.ndarray:
+        """The progress head's classes (CycleManipConfig.progress_target)."""
+        if target == "cycles":
+            if self.cycle_count is None:
+                raise ValueError("this store was built without cycle counts (cycle_counts=True)")
+            return np.clip(self.cycle_count[index], 0, n_bins - 1)
         return progress_bins(self.frame_index[index], self.episode_length[index], n_bins)
 
 

@@ -365,16 +365,19 @@ class CycleManipPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def current_progress(self) -> Tensor | None:
-        """(B,) the progress head's estimate for the current episode so far (expected bin centre in [0, 1]);
-        None without the head or before the first frame. For visualisation: actions never depend on it."""
+        """(B,) the progress head's estimate for the current episode so far: the expected bin centre in [0, 1]
+        (progress_target=episode) or the expected number of completed cycles (progress_target=cycles); None
+        without the head or before the first frame. For visualisation: actions never depend on it."""
         net = self._net()
         if net.progress_head is None or self._episode.frames == 0:
             return None
         c = self.config
         _, f_lh = self._condition(net, *self._episode_batch(self._last_tasks))
         probs = net.progress_head(f_lh).softmax(-1)
-        centres = (torch.arange(c.progress_bins, device=probs.device) + 0.5) / c.progress_bins
-        return probs @ centres
+        classes = torch.arange(c.progress_bins, device=probs.device, dtype=probs.dtype)
+        if c.progress_target == "cycles":
+            return probs @ classes
+        return probs @ ((classes + 0.5) / c.progress_bins)
 
     def _encode_batch_high(self, net: CycleManipModel, batch: dict) -> Tensor:
         """(B, K, F) features of a training-layout batch's high-overhead frames: (B, K, ...) frames, or a batch's

@@ -75,6 +75,7 @@ class CycleManipHistoryStep(ProcessorStep):
     num_points: int = 1024
     point_channels: int = 3
     progress_bins: int = 10
+    progress_target: str = "episode"  # CycleManipConfig.progress_target
     horizon: int = 0  # > 0: also attach the action chunk (the config asks the loader for the current frame only)
     depth_key: str | None = None  # the clouds are made from this depth video (recorded RGB-D datasets)
     cloud_robot_margin: float = 0.01  # ... with this robot-mask margin (CycleManipConfig.cloud_robot_margin)
@@ -93,7 +94,7 @@ class CycleManipHistoryStep(ProcessorStep):
                    high_sampling=config.high_sampling, max_history=config.max_history,
                    n_recent=config.n_recent, num_points=config.num_points,
                    point_channels=6 if config.use_pc_color else 3, progress_bins=config.progress_bins,
-                   horizon=config.horizon, depth_key=config.depth_key,
+                   progress_target=config.progress_target, horizon=config.horizon, depth_key=config.depth_key,
                    cloud_robot_margin=config.cloud_robot_margin)
 
     def store(self) -> EpisodeHistoryStore:
@@ -102,7 +103,8 @@ class CycleManipHistoryStep(ProcessorStep):
             self._store = EpisodeHistoryStore(
                 self.dataset_root, self.history_key, self.recent_key if self.n_recent > 0 else None,
                 None if self.high_is_image or from_depth else self.high_overhead_key, self.num_points,
-                self.point_channels, ACTION if self.horizon > 0 else None, high_is_lowdim=self.high_is_lowdim)
+                self.point_channels, ACTION if self.horizon > 0 else None, high_is_lowdim=self.high_is_lowdim,
+                cycle_counts=self.progress_target == "cycles")
             if from_depth:  # every frame's cloud, made once from the depth video
                 from lerobot_cyclemanip.depth_cloud import clouds_from_depth_video
 
@@ -140,7 +142,7 @@ class CycleManipHistoryStep(ProcessorStep):
                 distinct, which = np.unique(rows, return_inverse=True)
                 obs[self.high_overhead_key] = torch.from_numpy(store.points[distinct])
                 comp[frames_key(self.high_overhead_key)] = torch.from_numpy(which.reshape(rows.shape))
-        comp[PROGRESS_LABEL] = torch.from_numpy(store.progress(index, self.progress_bins))
+        comp[PROGRESS_LABEL] = torch.from_numpy(store.progress(index, self.progress_bins, self.progress_target))
         new = dict(transition)
         if self.horizon > 0:
             chunk, chunk_pad = store.action_chunk(index, self.horizon)

@@ -64,6 +64,39 @@ def test_preset_reads_the_object_state_and_predicts_relative_chunks(dataset):
     assert torch.isfinite(loss) and "regression_loss" in info and "progress_accuracy" in info
 
 
+def test_progress_target_cycles_learns_the_datasets_cycle_count(dataset, tmp_path):
+    """progress_target=cycles: the head's labels are each frame's `cycle.count` (the paper's default, the
+    per-episode time fraction, for the same frames differs); a dataset without cycle counts is refused by name."""
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    from lerobot_policy_cyclemanip.processor_cyclemanip import PROGRESS_LABEL
+
+    ds, policy, pre, _ = build(dataset, progress_target="cycles")
+    idx = [0, 30, 60, len(ds) // 2, len(ds) - 1]
+    batch = pre(collate(ds, idx))
+    counts = [int(ds[i]["cycle.count"]) for i in idx]
+    assert batch[PROGRESS_LABEL].tolist() == counts and max(counts) >= 1
+    _, _, time_pre, _ = build(dataset)
+    assert time_pre(collate(ds, idx))[PROGRESS_LABEL].tolist() != counts
+    loss, info = policy.forward(batch)
+    assert torch.isfinite(loss) and "progress_accuracy" in info
+    with pytest.raises(ValueError, match="progress_target='frames': choose one of"):
+        build(dataset, progress_target="frames")
+    # the same dataset without its cycle labels (a robot recording not yet annotated)
+    bare = tmp_path / "bare"
+    shutil.copytree(dataset, bare)
+    for f in (bare / "data").glob("*/*.parquet"):
+        pq.write_table(pq.read_table(f).drop(["cycle.count"]), f)
+    info = json.loads((bare / "meta" / "info.json").read_text())
+    del info["features"]["cycle.count"]
+    (bare / "meta" / "info.json").write_text(json.dumps(info))
+    ds2, _, pre2, _ = build(bare, progress_target="cycles")
+    with pytest.raises(KeyError, match="cyclemanip annotate"):
+        pre2(collate(ds2, [0, 1]))
+
+
 def test_temporal_ensemble_averages_the_chunks_that_cover_now():
     from lerobot_policy_cyclemanip.modeling_cyclemanip import TemporalEnsemble
 
