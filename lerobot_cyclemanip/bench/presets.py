@@ -214,6 +214,7 @@ PRESETS["cpu_cloud_28k"] = replace(PRESETS["cpu_cloud"], steps=2 * CPU_STEPS)
 # The same run from another training seed (initial weights and batch order; the data and every evaluation seed
 # unchanged): how far two trainings of one recipe differ, beside the rows that compare recipes.
 PRESETS["cpu_cloud_seed1001"] = replace(PRESETS["cpu_cloud"], train_seed=1001)
+PRESETS["cpu_cloud_28k_seed1001"] = replace(PRESETS["cpu_cloud_28k"], train_seed=1001)  # ... carried on to 28,000
 # The progress head's lever on clouds: at 14,000 steps hammering did 72.9% with it (two seeds) and 91.7% without,
 # while on bottle shaking it kept the count (Cyc 0.04 against 0.60; docs/results.md). The same run with its loss
 # weighted 0.02 instead of 0.1.
