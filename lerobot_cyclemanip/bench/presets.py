@@ -220,6 +220,7 @@ PRESETS["cpu_cloud_28k_seed1001"] = replace(PRESETS["cpu_cloud_28k"], train_seed
 # weighted 0.02 instead of 0.1.
 PRESETS["cpu_cloud_progress_weight_0.02"] = replace(
     PRESETS["cpu_cloud"], cyclemanip=[*PRESETS["cpu_cloud"].cyclemanip, "--policy.progress_loss_weight=0.02"])
+PRESETS["cpu_cloud_progress_weight_0.02_28k"] = replace(PRESETS["cpu_cloud_progress_weight_0.02"], steps=2 * CPU_STEPS)
 # The other lever on the head: what it predicts. The paper's target is the frame's share of its episode, which for
 # a count N also tells how long N cycles last (a clock the policy can stop by); hammering's failures from clouds
 # were counts one or more strikes short. `--policy.progress_target=cycles`: the cycles completed so far instead
