@@ -37,6 +37,18 @@ def _items(root, episodes, indices, cached):
         column_cache.uninstall()
 
 
+def assert_same_items(stock, cached):
+    """Every key, dtype, shape and value of LeRobot's items, in the cache's."""
+    for a, b in zip(stock, cached, strict=True):
+        assert a.keys() == b.keys()
+        for key, value in a.items():
+            if isinstance(value, torch.Tensor):
+                assert value.dtype == b[key].dtype and value.shape == b[key].shape, key
+                assert torch.equal(value, b[key]), key
+            else:
+                assert value == b[key], key
+
+
 @pytest.mark.parametrize("episodes", [None, [0, 2]])
 def test_cached_queries_return_lerobots_samples(dataset, episodes):
     def indices(n):  # both ends of the (selected) data, where the queries pad, and the middle
@@ -47,14 +59,7 @@ def test_cached_queries_return_lerobots_samples(dataset, episodes):
     assert sorted(k for k, v in ds.reader._cyclemanip_column_cache.items() if v is not None and k != "_dataset") == [
         "action", "observation.environment_state", "observation.state"]  # the cache answered every query
     assert type(ds.reader.hf_dataset).__name__ == "_RowsFromMemory"  # ... and every row
-    for a, b in zip(stock, cached, strict=True):
-        assert a.keys() == b.keys()
-        for key, value in a.items():
-            if isinstance(value, torch.Tensor):
-                assert value.dtype == b[key].dtype and value.shape == b[key].shape, key
-                assert torch.equal(value, b[key]), key
-            else:
-                assert value == b[key], key
+    assert_same_items(stock, cached)
     assert any(bool(item["action_is_pad"].any()) for item in stock)  # the ends really were padded
     assert stock[0]["observation.state"].shape == (3, 14)
 
@@ -80,14 +85,7 @@ def test_rows_of_a_cloud_and_video_dataset_are_lerobots(cloud_dataset):
         column_cache.uninstall()
     assert torch.equal(again["observation.point_cloud"], stock[0]["observation.point_cloud"])  # ... not the cache
     assert stock[0]["observation.point_cloud"].shape == (256, 6) and "observation.images.head" in stock[0]
-    for a, b in zip(stock, cached, strict=True):
-        assert a.keys() == b.keys()
-        for key, value in a.items():
-            if isinstance(value, torch.Tensor):
-                assert value.dtype == b[key].dtype and value.shape == b[key].shape, key
-                assert torch.equal(value, b[key]), key
-            else:
-                assert value == b[key], key
+    assert_same_items(stock, cached)
     with pytest.raises(IndexError):
         ds.reader.hf_dataset[n]  # past the end: HF's own error, as without the cache
 
