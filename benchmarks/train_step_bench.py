@@ -6,7 +6,8 @@
 `cyclemanip bench` trains every method through `lerobot-train` with the column cache installed
 (bench/steps.py). This starts that same training (a bench preset's flags for one method, batch and thread count
 as the preset gives, `--num_workers=0` so that loading is timed in the training process) from two source trees:
-the commit `--baseline` (checked out with `git worktree add` under OUT, put first on the import path) and this
+the commit `--baseline` (checked out with `git worktree add` under OUT for the run and removed after it, put first on
+the import path) and this
 tree, `--rounds` times each, alternated (baseline, this, baseline, this...), so that the load of a shared machine
 falls on both alike. LeRobot logs each step's loading (`data_s`) and update (`updt_s`) time; the table gives the
 means over the logged rows after the first (warm-up) and the ratios baseline / this. Each run prints which
@@ -75,19 +76,25 @@ def main() -> None:
     baseline = args.out / "baseline_src"
     rev = subprocess.run(["git", "rev-parse", "--short", args.baseline], cwd=REPO_ROOT, check=True,
                          capture_output=True, text=True).stdout.strip()
-    if not baseline.exists():
-        subprocess.run(["git", "worktree", "add", "--detach", str(baseline), rev], cwd=REPO_ROOT, check=True)
+    if baseline.exists():  # a checkout left by an interrupted run: start from a clean one
+        subprocess.run(["git", "worktree", "remove", "--force", str(baseline)], cwd=REPO_ROOT, check=False)
+        subprocess.run(["rm", "-rf", str(baseline)], check=True)
+    subprocess.run(["git", "worktree", "add", "--detach", str(baseline), rev], cwd=REPO_ROOT, check=True)
     flags = [*method_flags(args.method, preset), "--dataset.repo_id=local/train_step_bench",
              f"--dataset.root={args.dataset.resolve()}", f"--steps={args.steps}", f"--batch_size={preset.batch_size}",
              "--save_checkpoint=false", f"--log_freq={max(1, args.steps // 6)}", "--num_workers=0",
              "--policy.push_to_hub=false", "--policy.device=cpu", "--seed=1000"]
     runs: dict[str, list[dict]] = {"baseline": [], "this": []}
-    for i in range(args.rounds):
-        for name, tree in (("baseline", baseline), ("this", REPO_ROOT)):
-            run_dir = args.out / f"{name}_{i}"
-            subprocess.run(["rm", "-rf", str(run_dir)], check=True)
-            print(f"[train_step_bench] round {i + 1}/{args.rounds}: {name} ({tree}), {args.steps} steps", flush=True)
-            runs[name].append(timed_training(tree, flags, run_dir, args.out / f"{name}_{i}.log", preset.threads))
+    try:
+        for i in range(args.rounds):
+            for name, tree in (("baseline", baseline), ("this", REPO_ROOT)):
+                run_dir = args.out / f"{name}_{i}"
+                subprocess.run(["rm", "-rf", str(run_dir)], check=True)
+                print(f"[train_step_bench] round {i + 1}/{args.rounds}: {name} ({tree}), {args.steps} steps",
+                      flush=True)
+                runs[name].append(timed_training(tree, flags, run_dir, args.out / f"{name}_{i}.log", preset.threads))
+    finally:  # the baseline checkout is the repository's registered worktree: unregister it with the files
+        subprocess.run(["git", "worktree", "remove", "--force", str(baseline)], cwd=REPO_ROOT, check=False)
 
     def mean(name, key):
         return sum(r[key] for r in runs[name]) / len(runs[name])
