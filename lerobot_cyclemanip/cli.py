@@ -229,7 +229,10 @@ def _bench(args) -> int:
     from lerobot_cyclemanip.bench.run import run_bench
 
     split = lambda text: [x.strip() for x in text.split(",") if x.strip()]  # noqa: E731
-    run_bench(split(args.tasks), split(args.methods), args.preset, Path(args.out), args.device, args.extrapolate)
+    from lerobot_cyclemanip.bench.presets import ALL_TASKS
+
+    tasks = list(ALL_TASKS) if args.tasks == "all" else split(args.tasks)
+    run_bench(tasks, split(args.methods), args.preset, Path(args.out), args.device, args.extrapolate)
     return 0
 
 
@@ -340,7 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "lerobot-eval's flags (cyclemanip eval --help)")
 
     b = sub.add_parser("bench", help="train and evaluate CycleManip and LeRobot's policies side by side")
-    b.add_argument("--tasks", default="bottle_shaking,block_hammering", help="comma-separated task names")
+    b.add_argument("--tasks", default="bottle_shaking,block_hammering",
+                   help="comma-separated task names, or all (the eight)")
     b.add_argument("--methods", default=",".join(_bench_methods()), help="comma-separated methods")
     b.add_argument("--preset", default="cpu", help=" | ".join(_bench_presets()))
     b.add_argument("--out", required=True, help="results folder; rerunning with it resumes")

@@ -97,6 +97,23 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     text = (out / "results.md").read_text()
     assert "ensemble coeff" in text and "| execution | Suc (%) | Cyc |" in text
     assert text.count("(as trained") == len(rows)  # one row as trained per policy, whatever was chosen
+    # the paper's layout: tasks as columns, one row per method, the average over the tasks it ran on
+    assert "| method | bottle_shaking | block_hammering | average |" in text
+    diff = rows[0]
+    assert (f"| cyclemanip_diffusion | {diff['success_rate']:.1f} / {diff['cycle_deviation']:.2f} | - | "
+            f"{diff['success_rate']:.1f} / {diff['cycle_deviation']:.2f} (1 of 2 tasks) |") in text
+    # the run's cost: one timeline entry per child process (with its wall time), summed per kind of step
+    timeline = [json.loads(line) for line in (out / "timeline.jsonl").read_text().splitlines()]
+    steps = [e["step"] for e in timeline]
+    assert steps.count("datasets/bottle_shaking") == 1 and steps.count("train/block_hammering/act") == 1
+    assert steps.count("eval/bottle_shaking/cyclemanip_diffusion") == 1 and steps[-1] == "run"
+    assert all(e["seconds"] > 0 and e["exit"] == 0 for e in timeline)
+    cost = json.loads((out / "cost.json").read_text())
+    assert cost["invocations"] == 1 and cost["wall_s"] >= max(e["seconds"] for e in timeline[:-1])
+    assert {"datasets", "train", "validation", "eval"} <= set(cost["step_s"])
+    trainings = [e["seconds"] for e in timeline if e["step"].startswith("train/")]
+    assert len(trainings) == 3 and cost["step_s"]["train"] == pytest.approx(sum(trainings))
+    assert "What this folder's run cost:" in text
 
     # Rerun: everything finished is reused; a deleted evaluation is redone, and only it. A folder whose
     # evaluation-only settings differ is accepted (its evaluations record what they ran with).
@@ -111,6 +128,11 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     assert "validating" not in second.stdout
     assert "[bench] evaluating act on bottle_shaking" in second.stdout and "evaluating cyclemanip_diffusion " not in second.stdout
     assert (ckpt / "model.safetensors").stat().st_mtime == stamp
+    # the resume's own steps are only what it redid; the cost now spans both invocations
+    redone = [json.loads(line)["step"] for line in (out / "timeline.jsonl").read_text().splitlines()][len(timeline):]
+    assert redone[0] == "eval/bottle_shaking/act" and "run" in redone
+    assert not [s for s in redone if s.split("/")[0] in ("datasets", "train", "validation")]
+    assert json.loads((out / "cost.json").read_text())["invocations"] == 2
     # ... and every trained policy evaluated at N = 9, 10, which no dataset commanded
     extra = json.loads((out / "extrapolate" / "9-10" / "results.json").read_text())
     assert [(r["task"], r["method"]) for r in extra] == [(r["task"], r["method"]) for r in rows]
@@ -199,6 +221,13 @@ def test_only_policies_that_smooth_chunks_get_an_ensemble_coefficient(tmp_path):
     assert not (tmp_path / "bench").exists()
     (tmp_path / "config.json").write_text(json.dumps({"type": "act", "temporal_ensemble_coeff": 0.01}))
     assert trained_ensemble_coeff(tmp_path) == 0.01
+
+
+def test_tasks_all_names_every_task_once_in_the_papers_order():
+    from gym_cyclemanip.tasks import TASKS
+    from lerobot_cyclemanip.bench.presets import ALL_TASKS
+
+    assert sorted(ALL_TASKS) == sorted(TASKS) and ALL_TASKS[:2] == ("block_hammering", "bottle_shaking")
 
 
 def test_both_acts_train_with_the_same_flags_and_act_cyclemanip_adds_only_its_own():

@@ -3,9 +3,10 @@
     cyclemanip bench --tasks bottle_shaking,block_hammering \\
         --methods cyclemanip,cyclemanip_no_progress,cyclemanip_no_history,diffusion,act --preset cpu --out DIR
 
-For every task: generate (or reuse) the dataset; for every method: train it with the real `lerobot-train` on
-the same data with the same step budget, then evaluate it with `cyclemanip eval` (the real `lerobot-eval` plus
-cycle reports) on the same seeds, whose commanded counts cover N = 1..8 evenly. Writes into DIR:
+(`--tasks all`: the eight tasks, in the order of the paper's table.) For every task: generate (or reuse) the
+dataset; for every method: train it with the real `lerobot-train` on the same data with the same step budget,
+then evaluate it with `cyclemanip eval` (the real `lerobot-eval` plus cycle reports) on the same seeds, whose
+commanded counts cover N = 1..8 evenly. Writes into DIR:
 
     settings.json                    machine, preset and every setting
     datasets/<task>/                 the LeRobotDatasets
@@ -14,7 +15,9 @@ cycle reports) on the same seeds, whose commanded counts cover N = 1..8 evenly. 
     validation/<task>/<method>/      a chunk-smoothing policy's candidate executions on the validation seeds
     eval_as_trained/<task>/<method>/ the same evaluation under the execution it was trained with, where the
                                      validation chose another one
-    results.md, results.json         Suc (%) and Cyc per task and method (+ episodes, seeds, steps)
+    results.md, results.json         Suc (%) and Cyc per task and method (+ episodes, seeds, steps), the paper's
+                                     table layout (tasks as columns, an average), what the run cost
+    timeline.jsonl, cost.json        each child process's wall time (added up over resumes) and their sums
     efficiency.md                    params, train step time, peak memory, select_action latency; x diffusion
     plots/*.png                      success by N, counted-vs-commanded confusion, loss curves, progress accuracy
 

@@ -14,6 +14,9 @@ METHODS = ("cyclemanip", "cyclemanip_no_progress", "cyclemanip_no_history", "cyc
 # sample), to start the long trainings first when several run side by side.
 COST_RANK = {"diffusion": 7, "act": 6, "cyclemanip_diffusion": 5, "act_cyclemanip": 4, "cyclemanip": 3,
              "cyclemanip_no_progress": 2, "cyclemanip_no_history": 1}
+# `--tasks all`: the eight tasks in the order of the paper's Table 1 (its columns)
+ALL_TASKS = ("block_hammering", "bottle_shaking", "roller_rolling", "carrot_cutting", "dual_knife_chopping",
+             "egg_beating", "chemical_mixing", "morse_tapping")
 USES_LANGUAGE = {"cyclemanip": True, "cyclemanip_no_progress": True, "cyclemanip_no_history": True,
                  "cyclemanip_diffusion": True, "diffusion": False, "act": False, "act_cyclemanip": True}
 
@@ -227,6 +230,11 @@ PRESETS["cpu_cloud_progress_weight_0.02_28k"] = replace(PRESETS["cpu_cloud_progr
 # (the authors' multi_task_counter variant).
 PRESETS["cpu_cloud_progress_cycles"] = replace(
     PRESETS["cpu_cloud"], cyclemanip=[*PRESETS["cpu_cloud"].cyclemanip, "--policy.progress_target=cycles"])
+
+# The demonstrations' lever: the standalone cloud probe overfitted the layouts it saw (81% on training seeds, 64.6% on
+# unseen ones; notes/point-clouds.md), and at 480 demonstrations the 14,000 steps at batch 64 see each frame about 7
+# times. Twice the demonstrations (960, 120 per count), the same steps and schedule for every method.
+PRESETS["cpu_cloud_960"] = replace(PRESETS["cpu_cloud"], demos=960)
 
 
 def method_flags(method: str, preset: Preset) -> list[str]:

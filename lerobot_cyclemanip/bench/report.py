@@ -106,8 +106,54 @@ def _executions(row: dict) -> list[tuple[str, dict]]:
     return [(f"coeff {coeff:g} (validation's choice)", row), (f"coeff {t['temporal_ensemble_coeff']:g} (as trained)", t)]
 
 
+def paper_table(rows: list[dict], tasks: list[str], methods: list[str]) -> list[str]:
+    """Suc (%) / Cyc with tasks as columns and methods as rows and an average over the tasks: the layout of the
+    paper's Table 1. A method that runs on only some tasks averages those and says how many."""
+    lines = ["| method | " + " | ".join(tasks) + " | average |", "|---|" + "---|" * (len(tasks) + 1)]
+    for method in methods:
+        by = {r["task"]: r for r in rows if r["method"] == method}
+        if not by:
+            continue
+        cells = [f"{by[t]['success_rate']:.1f} / {by[t]['cycle_deviation']:.2f}" if t in by else "-" for t in tasks]
+        mean = lambda key: sum(r[key] for r in by.values()) / len(by)  # noqa: E731
+        average = f"{mean('success_rate'):.1f} / {mean('cycle_deviation'):.2f}" + (
+            f" ({len(by)} of {len(tasks)} tasks)" if len(by) < len(tasks) else "")
+        lines.append(f"| {method} | " + " | ".join(cells) + f" | {average} |")
+    return lines
+
+
+def run_cost(out: Path, this_run_s: float | None = None) -> dict:
+    """What the bench folder's work cost, from its timeline (steps.TIMELINE): wall seconds of the finished
+    `cyclemanip bench` invocations (and of this one, `this_run_s`, still running), and the summed wall seconds
+    of each kind of step (datasets, train, validation, eval, eval_as_trained, extrapolate). Parallel steps
+    overlap, so the kinds add up to more than the wall time."""
+    from lerobot_cyclemanip.bench.steps import TIMELINE
+
+    path = out / TIMELINE
+    entries = [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
+    runs = [e["seconds"] for e in entries if e["step"] == "run"] + ([this_run_s] if this_run_s is not None else [])
+    steps: dict[str, float] = {}
+    for e in entries:
+        if e["step"] != "run":
+            kind = e["step"].split("/", 1)[0]
+            steps[kind] = steps.get(kind, 0.0) + e["seconds"]
+    return {"wall_s": sum(runs), "invocations": len(runs), "step_s": steps,
+            "first_start": min(e["start"] for e in entries) if entries else None}
+
+
+def _cost_lines(cost: dict) -> list[str]:
+    if not cost["step_s"]:
+        return []
+    hours = lambda s: f"{int(s // 3600)} h {int(s % 3600 // 60):02d} min"  # noqa: E731
+    kinds = ", ".join(f"{kind} {seconds / 60:.0f} min" for kind, seconds in cost["step_s"].items())
+    return ["", f"What this folder's run cost: **{hours(cost['wall_s'])}** of wall time over {cost['invocations']} "
+            f"`cyclemanip bench` invocation(s) from {cost['first_start']} (an invocation cut off before its report "
+            f"is not counted: its steps are); the steps' own wall times, summed per kind (steps run side by side "
+            f"overlap): {kinds}. Per step: timeline.jsonl."]
+
+
 def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: str, preset: Preset,
-                  efficiency: dict) -> list[dict]:
+                  efficiency: dict, this_run_s: float | None = None) -> list[dict]:
     rows = []
     for task in tasks:
         for method in methods:
@@ -142,6 +188,8 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
              f"{preset.batch_size} for every method, {preset.eval_episodes} evaluation episodes per task and method "
              "(seeds 1000.., N = 1 + seed mod 8). Suc = episodes with exactly N cycles and the end condition met; "
              "Cyc = mean |counted - N|. Settings: settings.json.", "",
+             "Suc (%) / Cyc, tasks as columns (the paper's Table 1 layout):", "",
+             *paper_table(rows, tasks, methods), "",
              "| task | method | head | ensemble coeff | Suc (%) | Cyc | exact count (%) | episodes | "
              "uses the instruction |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -172,7 +220,10 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
     for r in rows:
         lines += [f"| {r['task']} | {r['method']} | {label} | {e['success_rate']:.1f} | {e['cycle_deviation']:.2f} | "
                   + " | ".join(str(e["outcomes"][k]) for k in OUTCOMES) + " |" for label, e in _executions(r)]
+    cost = run_cost(out, this_run_s)
+    lines += _cost_lines(cost)
     (out / "results.md").write_text("\n".join(lines) + "\n")
+    (out / "cost.json").write_text(json.dumps(cost, indent=2))
 
     base = efficiency.get("diffusion")
     eff = ["# Efficiency, measured in the same run", "",

@@ -19,6 +19,7 @@ from lerobot_cyclemanip.bench.steps import (
     dataset_for,
     evaluate,
     evaluate_as_trained,
+    record_time,
     select_action_latency_ms,
     train,
 )
@@ -67,6 +68,7 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
             raise SystemExit(f"error: --extrapolate {extrapolate}: " + "; ".join(refused)
                              + " (nothing was run; leave that task out)")
     preset = PRESETS[preset_name]
+    started = time.time()
     out.mkdir(parents=True, exist_ok=True)
     settings = {"preset": preset_name, "device": device, "tasks": tasks, "methods": methods, "settings": asdict(preset),
                 "flags": {m: method_flags(m, preset) for m in methods},
@@ -106,8 +108,9 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
     with ThreadPoolExecutor(max_workers=max(1, preset.parallel)) as pool:
         ckpts = dict(zip(order, pool.map(train_and_evaluate, order), strict=True))
     efficiency = measure_efficiency(out, jobs, ckpts, roots)
-    rows = write_results(out, tasks, methods, preset_name, preset, efficiency)
+    rows = write_results(out, tasks, methods, preset_name, preset, efficiency, this_run_s=time.time() - started)
     plot(out, tasks, methods, rows)
+    record_time(out, "run", started)
     print((out / "results.md").read_text())
     print(f"[bench] results in {out}/results.md, results.json, efficiency.md and plots/")
     if extrapolate:

@@ -10,6 +10,8 @@ import os
 import shutil
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 from lerobot_cyclemanip.bench.presets import Preset, method_flags
@@ -17,15 +19,37 @@ from lerobot_cyclemanip.bench.presets import Preset, method_flags
 BIN = Path(sys.executable).parent
 
 
+TIMELINE = "timeline.jsonl"  # in the bench folder: one line per child process the bench ran, with its wall time
+_TIMELINE_LOCK = threading.Lock()  # parallel trainings append from their own threads
+
+
+def record_time(root: Path, step: str, started: float, code: int = 0) -> None:
+    """Append one step's wall time (`step`: its log's path in the bench folder, or "run" for a whole
+    `cyclemanip bench` invocation) to the bench folder's timeline, so that a run's cost adds up over resumes."""
+    entry = {"step": step, "start": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(started)),
+             "seconds": round(time.time() - started, 1), "exit": code}
+    with _TIMELINE_LOCK, (root / TIMELINE).open("a") as f:
+        f.write(json.dumps(entry) + "\n")
+
+
+def _record(log: Path, started: float, code: int) -> None:
+    # every step logs under its bench folder, the one holding settings.json
+    root = next((p for p in log.parents if (p / "settings.json").exists()), None)
+    if root is not None:  # None: a step run by hand outside a bench folder
+        record_time(root, str(log.relative_to(root).with_suffix("")), started, code)
+
+
 def _run(cmd: list[str], log: Path, threads: int | None = None) -> None:
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     if threads:  # torch and BLAS read these at start-up: two trainings side by side, one core each
         env.update(OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     log.parent.mkdir(parents=True, exist_ok=True)
+    started = time.time()
     with log.open("a") as f:
         f.write(f"\n$ {' '.join(cmd)}\n")
         f.flush()
         code = subprocess.call(cmd, stdout=f, stderr=subprocess.STDOUT, env=env)
+    _record(log, started, code)
     if code != 0:
         tail = "\n".join(log.read_text().splitlines()[-25:])
         raise RuntimeError(f"{cmd[0]} failed (exit {code}); log: {log}\n{tail}")
