@@ -24,7 +24,7 @@ import sys
 import time
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+from baseline_tree import REPO_ROOT, baseline_tree, short_rev
 # The launch of bench/steps.py, less its memory report, and saying which tree it imported.
 LAUNCH = ("import sys\n"
           "import lerobot_cyclemanip.column_cache as c\n"
@@ -73,19 +73,13 @@ def main() -> None:
     args.out = args.out.resolve()  # the trees are compared by absolute path
     args.out.mkdir(parents=True, exist_ok=True)
     preset = PRESETS[args.preset]
-    baseline = args.out / "baseline_src"
-    rev = subprocess.run(["git", "rev-parse", "--short", args.baseline], cwd=REPO_ROOT, check=True,
-                         capture_output=True, text=True).stdout.strip()
-    if baseline.exists():  # a checkout left by an interrupted run: start from a clean one
-        subprocess.run(["git", "worktree", "remove", "--force", str(baseline)], cwd=REPO_ROOT, check=False)
-        subprocess.run(["rm", "-rf", str(baseline)], check=True)
-    subprocess.run(["git", "worktree", "add", "--detach", str(baseline), rev], cwd=REPO_ROOT, check=True)
+    rev = short_rev(args.baseline)
     flags = [*method_flags(args.method, preset), "--dataset.repo_id=local/train_step_bench",
              f"--dataset.root={args.dataset.resolve()}", f"--steps={args.steps}", f"--batch_size={preset.batch_size}",
              "--save_checkpoint=false", f"--log_freq={max(1, args.steps // 6)}", "--num_workers=0",
              "--policy.push_to_hub=false", "--policy.device=cpu", "--seed=1000"]
     runs: dict[str, list[dict]] = {"baseline": [], "this": []}
-    try:
+    with baseline_tree(rev, args.out) as baseline:
         for i in range(args.rounds):
             for name, tree in (("baseline", baseline), ("this", REPO_ROOT)):
                 run_dir = args.out / f"{name}_{i}"
@@ -93,8 +87,6 @@ def main() -> None:
                 print(f"[train_step_bench] round {i + 1}/{args.rounds}: {name} ({tree}), {args.steps} steps",
                       flush=True)
                 runs[name].append(timed_training(tree, flags, run_dir, args.out / f"{name}_{i}.log", preset.threads))
-    finally:  # the baseline checkout is the repository's registered worktree: unregister it with the files
-        subprocess.run(["git", "worktree", "remove", "--force", str(baseline)], cwd=REPO_ROOT, check=False)
 
     def mean(name, key):
         return sum(r[key] for r in runs[name]) / len(runs[name])

@@ -14,6 +14,7 @@ Two things make the demonstrations learnable rather than only correct (../shared
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import gymnasium as gym
@@ -104,6 +105,77 @@ def make_env(task_gym_id: str, image_size: int, n_points: int, observations: str
                     **extra)
 
 
+def _attempt(base, seed: int, target_cycles: int, noise: NoiseSpec | None, limit: int, hold_steps: int,
+             record: bool) -> tuple[dict | None, dict | None, int, str | None]:
+    """One attempt from `seed`: (frames if `record` else None, the evaluator's report, the end step, None) for a
+    success, (None, report or None, end step, the reason) for a failure."""
+    obs, _ = base.reset(seed=seed, options={"target_cycles": target_cycles})
+    try:
+        expert = base.expert()
+    except ExpertPlanningError as err:
+        return None, None, 0, str(err)
+    arm_noise = ArmNoise(noise, seed) if noise is not None else None
+    rows: dict[str, list] = {k: [] for k in ("observation.state", "observation.ee_pose",
+                                             "observation.environment_state", "action",
+                                             "cycle.count", "object.pose")}
+    if "pixels" in obs:
+        rows["observation.images.head"] = []
+    if "point_cloud" in obs:
+        rows["observation.point_cloud"] = []
+
+    def record_and_step(obs):
+        count = expert.cycles_done  # cycles completed before this frame's action
+        planning = not expert.finished  # the noise stops with the plan
+        action = expert.act()
+        if record:
+            rows["observation.state"].append(obs["agent_pos"].astype(np.float32))
+            rows["observation.ee_pose"].append(obs["ee_pose"].astype(np.float32))
+            rows["observation.environment_state"].append(obs["environment_state"].astype(np.float32))
+            if "pixels" in obs:
+                rows["observation.images.head"].append(obs["pixels"]["head"])
+            if "point_cloud" in obs:
+                rows["observation.point_cloud"].append(obs["point_cloud"])
+            rows["action"].append(action.astype(np.float32))  # the label is always the clean action
+            rows["cycle.count"].append(np.array([count], np.int64))
+            rows["object.pose"].append(base.object_pose().astype(np.float32))
+        executed = action if arm_noise is None else action + arm_noise.sample(active=planning)
+        obs, _, terminated, _, _ = base.step(executed)
+        return obs, terminated
+
+    terminated = False
+    for _ in range(limit):
+        obs, terminated = record_and_step(obs)
+        if terminated:
+            break
+    report = base.cycle_report().to_dict()
+    if not report["success"]:
+        reason = report["failure"] or "episode did not end within the step limit"
+        if not terminated:
+            reason = f"not finished after {limit} steps ({reason})"
+        return None, report, 0, reason
+    end_step = report["steps"]
+    # The still ending: the env may be stepped after it terminated; the end condition stays met.
+    for _ in range(hold_steps):
+        obs, _ = record_and_step(obs)
+    report = base.cycle_report().to_dict()
+    if not report["success"]:  # a still arm cannot undo a success; if it did, say so and skip
+        return None, report, end_step, (f"the {hold_steps} still frames after the end broke the success: "
+                                        f"{report['failure']}")
+    return ({k: np.stack(v) for k, v in rows.items()} if record else None), report, end_step, None
+
+
+@contextmanager
+def _unrendered(base):
+    """The env's observations without the camera (joints, poses, object state) for a while. Rendering only reads
+    the simulation, and the cloud's random streams are drawn afresh at every reset, so a rerun of the same seed
+    with the camera is the same episode (tests/test_generate_noise.py checks it frame by frame)."""
+    obs_type, base.obs_type = base.obs_type, "state"
+    try:
+        yield
+    finally:
+        base.obs_type = obs_type
+
+
 def record_expert_episode(env: gym.Env, index: int, target_cycles: int, base_seed: int,
                           max_attempts: int | None = None, noise: NoiseSpec | None = None,
                           hold_steps: int = HOLD_STEPS) -> RecordedEpisode:
@@ -117,63 +189,27 @@ def record_expert_episode(env: gym.Env, index: int, target_cycles: int, base_see
     skipped = []
     base = env.unwrapped
     limit = env.spec.max_episode_steps if env.spec is not None else base.cyclic_task.max_episode_steps
+    # A noisy attempt fails often (the cpu presets' hammering kept 4 in 10 of them) and with a camera most of its
+    # cost is the rendering (a 128 px cloud frame ~11 ms against ~2 ms of physics and expert): such an attempt is
+    # first run without the camera, and only one that succeeds is run again to record.
+    check_first = noise is not None and base.obs_type != "state"
     for attempt in range(max_attempts):
         seed = episode_seed(base_seed, index, attempt)
-        obs, _ = base.reset(seed=seed, options={"target_cycles": target_cycles})
-        try:
-            expert = base.expert()
-        except ExpertPlanningError as err:
-            skipped.append({"seed": seed, "reason": str(err)})
-            continue
-        arm_noise = ArmNoise(noise, seed) if noise is not None else None
-        rows: dict[str, list] = {k: [] for k in ("observation.state", "observation.ee_pose",
-                                                 "observation.environment_state", "action",
-                                                 "cycle.count", "object.pose")}
-        if "pixels" in obs:
-            rows["observation.images.head"] = []
-        if "point_cloud" in obs:
-            rows["observation.point_cloud"] = []
-
-        def record_and_step(obs):
-            count = expert.cycles_done  # cycles completed before this frame's action
-            planning = not expert.finished  # the noise stops with the plan
-            action = expert.act()
-            rows["observation.state"].append(obs["agent_pos"].astype(np.float32))
-            rows["observation.ee_pose"].append(obs["ee_pose"].astype(np.float32))
-            rows["observation.environment_state"].append(obs["environment_state"].astype(np.float32))
-            if "pixels" in obs:
-                rows["observation.images.head"].append(obs["pixels"]["head"])
-            if "point_cloud" in obs:
-                rows["observation.point_cloud"].append(obs["point_cloud"])
-            rows["action"].append(action.astype(np.float32))  # the label is always the clean action
-            rows["cycle.count"].append(np.array([count], np.int64))
-            rows["object.pose"].append(base.object_pose().astype(np.float32))
-            executed = action if arm_noise is None else action + arm_noise.sample(active=planning)
-            obs, _, terminated, _, _ = base.step(executed)
-            return obs, terminated
-
-        terminated = False
-        for _ in range(limit):
-            obs, terminated = record_and_step(obs)
-            if terminated:
-                break
-        report = base.cycle_report().to_dict()
-        if not report["success"]:
-            reason = report["failure"] or "episode did not end within the step limit"
-            if not terminated:
-                reason = f"not finished after {limit} steps ({reason})"
+        checked = None
+        if check_first:
+            with _unrendered(base):
+                _, checked, _, reason = _attempt(base, seed, target_cycles, noise, limit, hold_steps, record=False)
+            if reason is not None:
+                skipped.append({"seed": seed, "reason": reason})
+                continue
+        frames, report, end_step, reason = _attempt(base, seed, target_cycles, noise, limit, hold_steps, record=True)
+        if checked is not None and (reason is not None or report != checked):
+            raise RuntimeError(f"episode {index}, seed {seed}: recorded with the camera it went otherwise than "
+                               f"without it ({reason or report} against {checked}); the simulation must not "
+                               "depend on rendering")
+        if reason is not None:
             skipped.append({"seed": seed, "reason": reason})
             continue
-        end_step = report["steps"]
-        # The still ending: the env may be stepped after it terminated; the end condition stays met.
-        for _ in range(hold_steps):
-            obs, _ = record_and_step(obs)
-        report = base.cycle_report().to_dict()
-        if not report["success"]:  # a still arm cannot undo a success; if it did, say so and skip
-            skipped.append({"seed": seed, "reason": f"the {hold_steps} still frames after the end broke the "
-                                                    f"success: {report['failure']}"})
-            continue
-        frames = {k: np.stack(v) for k, v in rows.items()}
         length = len(frames["action"])
         target = base.target_cycles  # the env may fix the count (MorseTapping: always 9, SOS)
         frames["cycle.target"] = np.full((length, 1), target, np.int64)

@@ -162,6 +162,25 @@ def test_noisy_attempts_have_their_own_limit_and_a_clear_error():
     assert "--noise" in str(err.value)
 
 
+def test_noisy_attempts_are_checked_without_the_camera_and_recorded_with_it():
+    # Episode 8 of the cpu_cloud preset's hammering data (seed 0, N = 1, noisy): its first noisy attempt strikes
+    # no cycle. With a camera the recorder runs each noisy attempt unrendered first and records only one that
+    # succeeded; that recording is the same episode as the camera-free one, frame for frame.
+    noise, recorded = NoiseSpec(SIGMA), {}
+    for obs_type in ("state", "point_cloud"):
+        env = make("block_hammering", obs_type=obs_type, image_size=64, n_points=64)
+        recorded[obs_type] = record_expert_episode(env, index=8, target_cycles=1, base_seed=0, noise=noise)
+        env.close()
+    state, cloud = recorded["state"], recorded["point_cloud"]
+    assert cloud.attempts == state.attempts == 2 and cloud.skipped == state.skipped
+    assert cloud.skipped[0]["reason"] == "counted 0 cycles, commanded 1"
+    assert cloud.report == state.report and cloud.end_step == state.end_step and cloud.report["success"]
+    assert set(cloud.frames) - set(state.frames) == {"observation.point_cloud"}
+    for key, values in state.frames.items():
+        np.testing.assert_array_equal(cloud.frames[key], values, err_msg=key)
+    assert cloud.frames["observation.point_cloud"].shape == (cloud.length, 64, 6)
+
+
 def test_bad_noise_flags_are_clear_errors(tmp_path):
     common = ["generate", "--task", TASK, "--episodes", 1, "--repo-id", "x/y", "--root", tmp_path / "x"]
     p = cli(*common, "--noise-fraction", 0.5, check=False)
