@@ -25,7 +25,7 @@ Resumable: a finished dataset, training or evaluation is reused; a training cut 
 last checkpoint with `--resume=true`. Presets: `smoke` (minutes; checks the pipeline, asserts nothing about
 success), `cpu` (state only, 14k steps of a 28k-step cosine: the issue-11 comparison on 2 cores, see
 docs/results.md for what it costs), `cpu_cloud` (the same from point clouds, what a robot with a depth camera
-has) and its variants (`_noisy`, `_28k`, `_seed1001`, `_progress_weight_0.02`: presets.py says what each
+has) and its variants (`_noisy`, `_28k`, `_seed1001`, `_progress_weight_0.02`, `_960`: presets.py says what each
 changes), `paper` (GPU scale).
 
 Modules: presets.py (what each preset trains and how each method is called), steps.py (dataset, train,

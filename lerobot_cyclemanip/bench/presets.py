@@ -235,6 +235,7 @@ PRESETS["cpu_cloud_progress_cycles"] = replace(
 # unseen ones; notes/point-clouds.md), and at 480 demonstrations the 14,000 steps at batch 64 see each frame about 7
 # times. Twice the demonstrations (960, 120 per count), the same steps and schedule for every method.
 PRESETS["cpu_cloud_960"] = replace(PRESETS["cpu_cloud"], demos=960)
+PRESETS["cpu_cloud_960_seed1001"] = replace(PRESETS["cpu_cloud_960"], train_seed=1001)  # the spread, measured
 
 
 def method_flags(method: str, preset: Preset) -> list[str]:
