@@ -161,8 +161,6 @@ def uninstall() -> None:
         DatasetReader._query_hf_dataset = _ORIGINAL
         DatasetReader.get_item = _ORIGINAL_GET_ITEM
         _ORIGINAL = _ORIGINAL_GET_ITEM = None
-_ORIGINAL_GET_ITEM = None
-ROW_CACHE_MAX_BYTES = 4 * 2**30  # per dataset; larger ones keep LeRobot's row path
 
 
 def main() -> None:
