@@ -236,6 +236,18 @@ def _bench(args) -> int:
     return 0
 
 
+def _export(args) -> int:
+    from lerobot_cyclemanip.export import export_checkpoint
+
+    try:
+        out = export_checkpoint(Path(args.bench), args.task, args.method, Path(args.out), args.half, args.overwrite)
+    except (FileNotFoundError, FileExistsError) as err:
+        raise SystemExit(f"error: {err}") from None
+    size = sum(f.stat().st_size for f in out.iterdir() if f.is_file()) / 1e6
+    print(f"[export] {out} ({size:.1f} MB): --policy.path={out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="cyclemanip", description="CycleManip for LeRobot",
                                 epilog="cyclemanip eval takes lerobot-eval's flags: see `cyclemanip eval --help`")
@@ -353,6 +365,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also evaluate every trained policy at commanded counts outside the trained 1..8, e.g. "
                         "9-12 (tasks that cannot make that many cycles are refused)")
     b.set_defaults(func=_bench)
+
+    x = sub.add_parser("export", help="copy a bench training's final checkpoint into a folder --policy.path "
+                                      "takes, executed with the ensemble coefficient its validation chose")
+    x.add_argument("--bench", required=True, help="the bench folder (cyclemanip bench --out)")
+    x.add_argument("--task", required=True)
+    x.add_argument("--method", default="cyclemanip")
+    x.add_argument("--out", required=True, help="the new checkpoint folder")
+    x.add_argument("--half", action="store_true", help="store the weights as float16 (half the size)")
+    x.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    x.set_defaults(func=_export)
 
     v = sub.add_parser("viz", help="show a dataset episode or an evaluation episode in rerun")
     v.add_argument("--dataset", help="a dataset folder (with --episode)")

@@ -155,6 +155,36 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
                             "--out", str(out)], capture_output=True, text=True)
     assert third.returncode != 0 and "other settings" in third.stderr
 
+    # `cyclemanip export`: the final checkpoint, executed as validated, its weights in float16, loadable
+    shipped = tmp_path / "shipped" / "bottle_shaking"
+
+    def export(*extra):
+        return subprocess.run([str(BIN / "cyclemanip"), "export", "--bench", str(out), "--task", "bottle_shaking",
+                               "--method", "cyclemanip_diffusion", "--out", str(shipped), "--half", *extra],
+                              capture_output=True, text=True)
+
+    done = export()
+    assert done.returncode == 0, done.stderr[-3000:]
+    choice = json.loads((out / "validation" / "bottle_shaking" / "cyclemanip_diffusion" / "choice.json").read_text())
+    assert json.loads((shipped / "config.json").read_text())["temporal_ensemble_coeff"] == choice["chosen"]
+    from safetensors.torch import load_file
+
+    from lerobot_policy_cyclemanip.modeling_cyclemanip import CycleManipPolicy
+
+    full = load_file(str(ckpt / "model.safetensors"))
+    half = load_file(str(shipped / "model.safetensors"))
+    assert half.keys() == full.keys() and {str(t.dtype) for t in half.values()} <= {"torch.float16", "torch.int64"}
+    assert (shipped / "model.safetensors").stat().st_size < 0.6 * (ckpt / "model.safetensors").stat().st_size
+    loaded = CycleManipPolicy.from_pretrained(shipped).state_dict()  # lerobot-eval's loading path
+    for key, weight in full.items():
+        assert loaded[key].dtype == weight.dtype and (loaded[key] == weight.half().to(weight.dtype)).all(), key
+    kept = export()
+    assert kept.returncode != 0 and "--overwrite" in kept.stderr
+    assert export("--overwrite").returncode == 0
+    missing = subprocess.run([str(BIN / "cyclemanip"), "export", "--bench", str(out), "--task", "roller_rolling",
+                              "--out", str(tmp_path / "none")], capture_output=True, text=True)
+    assert missing.returncode != 0 and "has not finished" in missing.stderr and not (tmp_path / "none").exists()
+
     # Where a validation chooses another coefficient than the trained one (every candidate ties in this tiny
     # run, so the trained one was kept above), the same seeds are also evaluated as trained, and both show.
     from lerobot_cyclemanip.bench.report import write_results
