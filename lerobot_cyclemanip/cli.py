@@ -42,11 +42,18 @@ def _command_line() -> str:
 
 
 def _generate(args) -> int:
-    from lerobot_cyclemanip.generate import GenerationPlan, generate, parse_cycles, parse_shard
+    from contextlib import nullcontext
+
+    from lerobot_cyclemanip.generate import GenerationPlan, generate, parse_cycles, parse_shard, worker_pool
 
     tasks = _tasks()
-    if args.task != "all" and args.task not in tasks:
-        raise SystemExit(f"error: unknown task {args.task!r}; choose one of: all, {', '.join(sorted(tasks))}")
+    # `all`, or several tasks separated by commas: one dataset per task, in ROOT/<task>, named REPO_ID_<task>
+    several = sorted(tasks) if args.task == "all" else [t.strip() for t in args.task.split(",")] if "," in args.task \
+        else None
+    unknown = [t for t in (several or [args.task]) if t not in tasks]
+    if unknown:
+        raise SystemExit(f"error: unknown task(s) {', '.join(map(repr, unknown))}; choose from: all, "
+                         f"{', '.join(sorted(tasks))} (several: comma-separated)")
     if args.episodes < 1:
         raise SystemExit("error: --episodes must be at least 1")
     try:
@@ -64,28 +71,30 @@ def _generate(args) -> int:
         raise SystemExit("error: --noise-fraction needs --noise SIGMA (the noise's std in rad, e.g. 0.02)")
     noise_fraction = (1.0 if args.noise_fraction is None else args.noise_fraction) if args.noise else 0.0
     base_root = Path(args.root) if args.root else Path("datasets") / args.repo_id.replace("/", "__")
-    # --task all: one dataset per task, in ROOT/<task>, named REPO_ID_<task>.
-    jobs = ([(t, base_root / t, f"{args.repo_id}_{t}") for t in sorted(tasks)] if args.task == "all"
+    jobs = ([(t, base_root / t, f"{args.repo_id}_{t}") for t in several] if several
             else [(args.task, base_root, args.repo_id)])
-    for task, root, repo_id in jobs:
-        try:
-            plan = GenerationPlan(task=task, episodes=args.episodes, cycles=cycles, repo_id=repo_id,
-                                  seed=args.seed, image_size=args.image_size, n_points=args.n_points,
-                                  state_only=args.state_only, cloud_only=getattr(args, "cloud_only", False),
-                                  depth_noise=getattr(args, "depth_noise", False),
-                                  robot_margin=getattr(args, "cloud_robot_margin", 0.01),
-                                  noise_sigma=args.noise, noise_rho=args.noise_rho,
-                                  noise_fraction=noise_fraction, hold_steps=args.hold_steps, shard=shard)
-        except ValueError as err:
-            raise SystemExit(f"error: {err}") from None
-        try:
-            generate(plan, root, workers=args.workers, overwrite=args.overwrite, command=_command_line())
-        except (FileExistsError, RuntimeError) as err:
-            raise SystemExit(f"error: {err}") from None
-        _print_stats(root)
-        print(f"dataset written to {root} (card: {root / 'README.md'})\n")
-        if args.push_to_hub:
-            _push(argparse.Namespace(root=str(root), repo_id=repo_id, private=args.private))
+    # several datasets share one pool of recording workers (their start-up, mostly imports, paid once)
+    with worker_pool(min(args.workers, args.episodes)) if several else nullcontext() as pool:
+        for task, root, repo_id in jobs:
+            try:
+                plan = GenerationPlan(task=task, episodes=args.episodes, cycles=cycles, repo_id=repo_id,
+                                      seed=args.seed, image_size=args.image_size, n_points=args.n_points,
+                                      state_only=args.state_only, cloud_only=getattr(args, "cloud_only", False),
+                                      depth_noise=getattr(args, "depth_noise", False),
+                                      robot_margin=getattr(args, "cloud_robot_margin", 0.01),
+                                      noise_sigma=args.noise, noise_rho=args.noise_rho,
+                                      noise_fraction=noise_fraction, hold_steps=args.hold_steps, shard=shard)
+            except ValueError as err:
+                raise SystemExit(f"error: {err}") from None
+            try:
+                generate(plan, root, workers=args.workers, overwrite=args.overwrite, command=_command_line(),
+                         pool=pool)
+            except (FileExistsError, RuntimeError) as err:
+                raise SystemExit(f"error: {err}") from None
+            _print_stats(root)
+            print(f"dataset written to {root} (card: {root / 'README.md'})\n")
+            if args.push_to_hub:
+                _push(argparse.Namespace(root=str(root), repo_id=repo_id, private=args.private))
     return 0
 
 
@@ -255,8 +264,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("generate", help="record expert demonstrations as a LeRobotDataset v3")
     g.add_argument("--task", required=True,
-                   help="task name, e.g. bottle_shaking (see `cyclemanip tasks`), or `all`: one dataset per "
-                        "task in ROOT/<task>, named REPO_ID_<task>")
+                   help="task name, e.g. bottle_shaking (see `cyclemanip tasks`); several, comma-separated, or "
+                        "`all`: one dataset per task in ROOT/<task>, named REPO_ID_<task>")
     g.add_argument("--episodes", type=int, default=100)
     g.add_argument("--cycles", default="1-8", help="commanded counts, spread evenly: '1-8' or '3'")
     g.add_argument("--repo-id", required=True, help="ORG/NAME, also the Hub repo with --push-to-hub")

@@ -168,7 +168,8 @@ def parse_shard(text: str) -> tuple[int, int]:
     return index, count
 
 
-_WORKER_ENV = None
+_WORKER_ENV = None  # in a recording worker: its env, for the plan _WORKER_KEY
+_WORKER_KEY = None
 
 
 def quiet_libraries() -> None:
@@ -184,18 +185,35 @@ def quiet_libraries() -> None:
     datasets.disable_progress_bars()
 
 
-def _worker_init(plan: GenerationPlan) -> None:
+def _worker_init() -> None:
     # One llvmpipe thread per worker: two workers on two cores scale almost linearly (notes §1).
     os.environ.setdefault("LP_NUM_THREADS", "1")
     # The single writer (the parent) is the bottleneck; let it win the CPU when workers compete for it.
     os.nice(10)
     os.environ.setdefault("MUJOCO_GL", "egl")
-    global _WORKER_ENV
-    from gym_cyclemanip import gym_id
-    from lerobot_cyclemanip.recording import make_env
 
-    _WORKER_ENV = make_env(gym_id(plan.task), plan.image_size, plan.n_points, plan.observations,
-                           depth_noise=plan.depth_noise, robot_margin=plan.robot_margin)
+
+def _worker_env(plan: GenerationPlan):
+    """The worker's env for `plan`, made on its first episode: a pool serves one plan after another (several
+    tasks in one `generate`), and keeps only the current plan's env."""
+    global _WORKER_ENV, _WORKER_KEY
+    key = (plan.task, plan.image_size, plan.n_points, plan.observations, plan.depth_noise, plan.robot_margin)
+    if key != _WORKER_KEY:
+        from gym_cyclemanip import gym_id
+        from lerobot_cyclemanip.recording import make_env
+
+        if _WORKER_ENV is not None:
+            _WORKER_ENV.close()
+        _WORKER_ENV = make_env(gym_id(plan.task), plan.image_size, plan.n_points, plan.observations,
+                               depth_noise=plan.depth_noise, robot_margin=plan.robot_margin)
+        _WORKER_KEY = key
+    return _WORKER_ENV
+
+
+def worker_pool(workers: int):
+    """The pool of `workers` recording processes; pass it to several `generate` calls to pay their start-up
+    (spawned processes import MuJoCo, gymnasium and LeRobot's dataset code anew) only once."""
+    return mp.get_context("spawn").Pool(processes=max(1, workers), initializer=_worker_init)
 
 
 def _record(args):
@@ -203,7 +221,7 @@ def _record(args):
 
     plan, index = args
     noise = NoiseSpec(plan.noise_sigma, plan.noise_rho) if plan.is_noisy(index) else None
-    return record_expert_episode(_WORKER_ENV, index, plan.target_cycles(index), plan.seed, noise=noise,
+    return record_expert_episode(_worker_env(plan), index, plan.target_cycles(index), plan.seed, noise=noise,
                                  hold_steps=plan.hold_steps)
 
 
@@ -216,8 +234,9 @@ def _summary(ep) -> dict:
 
 
 def generate(plan: GenerationPlan, root: Path, workers: int = 2, overwrite: bool = False,
-             command: str | None = None, show_progress: bool = True) -> Path:
-    """Generate the dataset of `plan` at `root` (see the module docstring). Returns `root`."""
+             command: str | None = None, show_progress: bool = True, pool=None) -> Path:
+    """Generate the dataset of `plan` at `root` (see the module docstring). Returns `root`. `pool`: a
+    `worker_pool` to record in (its size then replaces `workers`), else one of `workers` made for this call."""
     from lerobot_cyclemanip.cards import kept_fractions, write_card
     from lerobot_cyclemanip.dataset_format import EpisodeWriter
 
@@ -233,18 +252,21 @@ def generate(plan: GenerationPlan, root: Path, workers: int = 2, overwrite: bool
     started = time.time()
     episodes = []
     jobs = [(plan, i) for i in plan.episode_indices()]
-    ctx = mp.get_context("spawn")
     writer = EpisodeWriter(data_dir, plan.repo_id, plan.task, plan.image_size, plan.n_points, plan.observations)
     desc = plan.task if plan.shard is None else f"{plan.task} {plan.shard[0]}/{plan.shard[1]}"
     with tqdm(total=len(jobs), desc=desc, unit="ep", disable=not show_progress,
               file=sys.stderr) as bar, writer:
-        with ctx.Pool(processes=max(1, min(workers, len(jobs))), initializer=_worker_init,
-                      initargs=(plan,)) as pool:
+        own = pool is None
+        pool = worker_pool(min(workers, len(jobs))) if own else pool
+        try:
             # ordered: episode i is always the dataset's episode i (a shard's episode i // K)
             for ep in pool.imap(_record, jobs):
                 writer.add(ep)
                 episodes.append(_summary(ep))
                 bar.update(1)
+        finally:
+            if own:
+                pool.terminate()
     noise = ({"sigma": plan.noise_sigma, "rho": plan.noise_rho, "fraction": plan.noise_fraction,
               "joints": "the 12 arm joints (not the grippers)", "recorded_action": "the clean expert action"}
              if plan.noise_sigma > 0 else None)

@@ -37,8 +37,8 @@ BIN = Path(sys.executable).parent
 # Modules in the order the two workers take them (pytest-xdist --dist loadfile, --no-loadscope-reorder):
 # the longest first, so that neither worker is left with a long module at the end. Durations measured in
 # docs/testing.md; a module not listed runs after these, in file order.
-RUN_FIRST = ["test_bench.py", "test_shard_merge.py", "test_scaling_bench.py", "test_experts.py",
-             "test_robots_sim.py", "test_generate.py", "test_policy.py", "test_multiprocess_train.py",
+RUN_FIRST = ["test_bench.py", "test_bench_tasks.py", "test_shard_merge.py", "test_scaling_bench.py",
+             "test_experts.py", "test_robots_sim.py", "test_generate.py", "test_policy.py", "test_multiprocess_train.py",
              "test_robots_depth.py", "test_policy_cloud.py", "test_policy_act_cyclemanip.py", "test_demo.py",
              "test_robots_gello.py", "test_eval_slices.py", "test_policy_state.py", "test_generate_noise.py",
              "test_depth_cloud.py"]

@@ -105,7 +105,8 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     # the run's cost: one timeline entry per child process (with its wall time), summed per kind of step
     timeline = [json.loads(line) for line in (out / "timeline.jsonl").read_text().splitlines()]
     steps = [e["step"] for e in timeline]
-    assert steps.count("datasets/bottle_shaking") == 1 and steps.count("train/block_hammering/act") == 1
+    # both datasets in one generate (its start-up paid once), each training and evaluation its own process
+    assert steps.count("datasets/generate") == 1 and steps.count("train/block_hammering/act") == 1
     assert steps.count("eval/bottle_shaking/cyclemanip_diffusion") == 1 and steps[-1] == "run"
     assert all(e["seconds"] > 0 and e["exit"] == 0 for e in timeline)
     cost = json.loads((out / "cost.json").read_text())

@@ -133,6 +133,15 @@ PRESETS = {
                          "--policy.dim_feedforward=64", "--policy.n_encoder_layers=1", *_ACT_OPTIMIZER,
                          *_horizon_schedule(8, lr=3e-4, warmup=1)],
                     act_cyclemanip=_ACT_CYCLEMANIP_OPTIONS),
+    # Every task through the same pipeline (issue 26's smoke test): each task's object state feeds a 2-step
+    # lerobot-train and a 1-episode evaluation. The cheapest run that still builds each task's policy and env;
+    # no validation (its candidates would double the evaluations) and nothing asserted about success.
+    "smoke_tasks": Preset(demos=2, steps=2, batch_size=2, eval_episodes=1, save_freq=2, episode_length=30,
+                          state_only=True, parallel=2, threads=1,
+                          cyclemanip=["--policy.preset=cpu_state", "--policy.fusion_dim=32",
+                                      "--policy.regression_hidden=32", "--policy.history_d_model=16",
+                                      "--policy.history_ff=32", "--policy.scheduler_warmup_steps=1",
+                                      "--policy.scheduler_horizon_steps=4"]),
     # The cloud preset's pipeline at toy sizes (cloud-only data from 64 px depth, cpu_cloud): a check, no results.
     "smoke_cloud": Preset(demos=4, steps=4, batch_size=4, eval_episodes=2, save_freq=4, episode_length=30,
                           image_size=64, n_points=64, cloud_only=True, noise=0.02, noise_fraction=0.5, parallel=2,

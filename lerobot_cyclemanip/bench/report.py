@@ -275,11 +275,13 @@ def plot(out: Path, tasks: list[str], methods: list[str], rows: list[dict]) -> l
                 axes[i][j].set_axis_off()  # a method that runs only on other tasks
                 continue
             reps = load_reports(out / "eval" / task / method / "cycle_reports.jsonl")
-            conf = np.zeros((12, 8))
+            # commanded 1..8, or more for a task with a fixed count (morse tapping's SOS is always 9 taps)
+            hi = max([8, *(int(r["target_cycles"]) for r in reps)])
+            conf = np.zeros((hi + 4, hi))
             for r in reps:
-                conf[min(int(r["counted_cycles"]), 11), int(r["target_cycles"]) - 1] += 1
-            axes[i][j].imshow(conf, origin="lower", cmap="Blues", aspect="auto", extent=(0.5, 8.5, -0.5, 11.5))
-            axes[i][j].plot([1, 8], [1, 8], "r:", lw=0.8)
+                conf[min(int(r["counted_cycles"]), hi + 3), int(r["target_cycles"]) - 1] += 1
+            axes[i][j].imshow(conf, origin="lower", cmap="Blues", aspect="auto", extent=(0.5, hi + 0.5, -0.5, hi + 3.5))
+            axes[i][j].plot([1, hi], [1, hi], "r:", lw=0.8)
             axes[i][j].set_title(f"{task}\n{method}", fontsize=7)
             axes[i][j].set_xlabel("commanded", fontsize=7)
             axes[i][j].set_ylabel("counted", fontsize=7)

@@ -16,7 +16,7 @@ from lerobot_cyclemanip.bench.presets import COST_RANK, EVAL_ONLY, METHODS, PRES
 from lerobot_cyclemanip.bench.report import logged_params, plot, training_curve, write_results
 from lerobot_cyclemanip.bench.steps import (
     choose_ensemble_coeff,
-    dataset_for,
+    datasets_for,
     evaluate,
     evaluate_as_trained,
     record_time,
@@ -88,7 +88,7 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
             raise SystemExit(f"error: {out} holds a bench with other settings (preset {old['preset']!r}); "
                              "use a new --out folder (nothing was changed)")
     previous.write_text(json.dumps(settings, indent=2))
-    roots = {task: dataset_for(task, out, preset) for task in tasks}
+    roots = datasets_for(tasks, out, preset)
     jobs = [(task, m) for task in tasks for m in methods if preset.runs(task, m)]
     for task in tasks:
         for skipped in (m for m in methods if not preset.runs(task, m)):

@@ -55,14 +55,22 @@ def _run(cmd: list[str], log: Path, threads: int | None = None) -> None:
         raise RuntimeError(f"{cmd[0]} failed (exit {code}); log: {log}\n{tail}")
 
 
-def dataset_for(task: str, out: Path, preset: Preset) -> Path:
-    root = out / "datasets" / task
-    if (root / "meta" / "info.json").exists():
-        return root
-    print(f"[bench] generating {preset.demos} demonstrations of {task}", flush=True)
-    cmd = [str(BIN / "cyclemanip"), "generate", "--task", task, "--episodes", str(preset.demos), "--cycles", "1-8",
-           "--root", str(root), "--repo-id", f"local/bench_{task}", "--image-size", str(preset.image_size),
-           "--n-points", str(preset.n_points), "--overwrite"]
+def datasets_for(tasks: list[str], out: Path, preset: Preset) -> dict[str, Path]:
+    """Each task's dataset in out/datasets/<task>, generating those not there yet in one `cyclemanip generate`
+    (its start-up, mostly imports, is paid once instead of once per task). A dataset is there once complete:
+    generate writes to <task>.partial/ and renames it at the end."""
+    roots = {task: out / "datasets" / task for task in tasks}
+    missing = [task for task in tasks if not (roots[task] / "meta" / "info.json").exists()]
+    if not missing:
+        return roots
+    for task in missing:
+        print(f"[bench] generating {preset.demos} demonstrations of {task}", flush=True)
+    # one task: datasets/<task>.log as before; several: datasets/generate.log (one timeline entry for them)
+    several = len(missing) > 1
+    cmd = [str(BIN / "cyclemanip"), "generate", "--task", ",".join(missing), "--episodes", str(preset.demos),
+           "--cycles", "1-8", "--root", str(out / "datasets" if several else roots[missing[0]]),
+           "--repo-id", "local/bench" if several else f"local/bench_{missing[0]}", "--image-size",
+           str(preset.image_size), "--n-points", str(preset.n_points), "--overwrite"]
     if preset.state_only:
         cmd.append("--state-only")
     if preset.cloud_only:
@@ -73,8 +81,8 @@ def dataset_for(task: str, out: Path, preset: Preset) -> Path:
         cmd += ["--cloud-robot-margin", str(preset.robot_margin)]
     if preset.noise > 0:
         cmd += ["--noise", str(preset.noise), "--noise-fraction", str(preset.noise_fraction)]
-    _run(cmd, out / "datasets" / f"{task}.log")
-    return root
+    _run(cmd, out / "datasets" / f"{'generate' if several else missing[0]}.log")
+    return roots
 
 
 # lerobot-train in this process, then its own peak RSS (so each method's memory is its own). Every method's
