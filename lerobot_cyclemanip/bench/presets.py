@@ -245,6 +245,10 @@ PRESETS["cpu_cloud_progress_cycles"] = replace(
 # times. Twice the demonstrations (960, 120 per count), the same steps and schedule for every method.
 PRESETS["cpu_cloud_960"] = replace(PRESETS["cpu_cloud"], demos=960)
 PRESETS["cpu_cloud_960_seed1001"] = replace(PRESETS["cpu_cloud_960"], train_seed=1001)  # the spread, measured
+# Both levers at once: twice the demonstrations (77.1% at 14,000 steps from seed 1000, against 70.8-72.9% at 480)
+# and the run carried on to the end of its cosine (480 demonstrations: 72.9% -> 83.3%), resumed from the 14,000-step
+# checkpoint in a copy of its bench folder as cpu_cloud_28k was.
+PRESETS["cpu_cloud_960_28k"] = replace(PRESETS["cpu_cloud_960"], steps=2 * CPU_STEPS)
 
 
 def method_flags(method: str, preset: Preset) -> list[str]:
