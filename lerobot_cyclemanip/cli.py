@@ -52,7 +52,8 @@ def _generate(args) -> int:
         else None
     unknown = [t for t in (several or [args.task]) if t not in tasks]
     if unknown:
-        raise SystemExit(f"error: unknown task(s) {', '.join(map(repr, unknown))}; choose from: all, "
+        raise SystemExit(f"error: unknown task{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
+                         "choose from: all, "
                          f"{', '.join(sorted(tasks))} (several: comma-separated)")
     if args.episodes < 1:
         raise SystemExit("error: --episodes must be at least 1")

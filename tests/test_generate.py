@@ -118,6 +118,10 @@ def test_same_command_same_dataset_with_any_worker_count(hammer_dataset, tmp_pat
 def test_bad_arguments_are_clear_errors(tmp_path, dataset):
     p = cli("generate", "--task", "juggling", "--repo-id", "x/y", "--root", tmp_path / "x", check=False)
     assert p.returncode != 0 and "unknown task 'juggling'" in p.stderr and "bottle_shaking" in p.stderr
+    # several tasks: every unknown one named, nothing generated for the known ones
+    p = cli("generate", "--task", "bottle_shaking,juggling,flying", "--repo-id", "x/y", "--root", tmp_path / "x",
+            check=False)
+    assert p.returncode != 0 and "unknown tasks 'juggling', 'flying'" in p.stderr and not (tmp_path / "x").exists()
     p = cli("generate", "--task", "bottle_shaking", "--cycles", "0-3", "--repo-id", "x/y",
             "--root", tmp_path / "x", check=False)
     assert p.returncode != 0 and "--cycles" in p.stderr
