@@ -249,6 +249,7 @@ PRESETS["cpu_cloud_960_seed1001"] = replace(PRESETS["cpu_cloud_960"], train_seed
 # and the run carried on to the end of its cosine (480 demonstrations: 72.9% -> 83.3%), resumed from the 14,000-step
 # checkpoint in a copy of its bench folder as cpu_cloud_28k was.
 PRESETS["cpu_cloud_960_28k"] = replace(PRESETS["cpu_cloud_960"], steps=2 * CPU_STEPS)
+PRESETS["cpu_cloud_960_28k_seed1001"] = replace(PRESETS["cpu_cloud_960_28k"], train_seed=1001)  # ... its second seed
 
 
 def method_flags(method: str, preset: Preset) -> list[str]:
