@@ -57,11 +57,11 @@ def export_checkpoint(bench: Path, task: str, method: str, out: Path, half: bool
     """Copy the final checkpoint of `method` on `task` from `bench` to `out`, executed as validated; returns `out`."""
     source = bench_checkpoint(Path(bench), task, method)
     out = Path(out)
-    if out.exists() and any(out.iterdir()):
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
         if not overwrite:
-            raise FileExistsError(f"{out} exists and is not empty; pass --overwrite to replace it (nothing was "
-                                  "changed)")
-        shutil.rmtree(out)
+            raise FileExistsError(f"{out} exists and is not an empty folder; pass --overwrite to replace it "
+                                  "(nothing was changed)")
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
     shutil.copytree(source, out, dirs_exist_ok=True)
     config = json.loads((out / "config.json").read_text())
     config["pretrained_path"] = str(source)  # where it came from
