@@ -8,7 +8,7 @@ into its config.json, so that `lerobot-eval` / `cyclemanip eval` / `cyclemanip d
 `half=True` stores the float weights as float16: a `cyclemanip` checkpoint holds the trained weights and their
 moving average (the one it acts with), 6 MB at float32, 3 MB at float16. Loading casts them back into the
 float32 model (torch's `load_state_dict` copies into the existing parameters), so nothing else changes; what it
-costs in success is measured in checkpoints/README.md.
+costs in success is measured by benchmarks/half_precision_check.py (docs/half_precision.json).
 """
 
 from __future__ import annotations
