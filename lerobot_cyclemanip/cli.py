@@ -48,8 +48,11 @@ def _generate(args) -> int:
 
     tasks = _tasks()
     # `all`, or several tasks separated by commas: one dataset per task, in ROOT/<task>, named REPO_ID_<task>
-    several = sorted(tasks) if args.task == "all" else [t.strip() for t in args.task.split(",")] if "," in args.task \
-        else None
+    several = None  # None: one task, written to ROOT itself
+    if args.task == "all":
+        several = sorted(tasks)
+    elif "," in args.task:
+        several = [t.strip() for t in args.task.split(",")]
     unknown = [t for t in (several or [args.task]) if t not in tasks]
     if unknown:
         raise SystemExit(f"error: unknown task{'s' if len(unknown) > 1 else ''} {', '.join(map(repr, unknown))}; "
