@@ -28,7 +28,7 @@ import numpy as np
 import pyarrow as pa
 import torch
 
-from lerobot_policy_cyclemanip.history_store import _column_to_numpy
+from lerobot_policy_cyclemanip.history_store import column_to_numpy
 
 _ORIGINAL = None
 _ORIGINAL_GET_ITEM = None
@@ -51,7 +51,7 @@ def _columns(reader, key: str) -> torch.Tensor | None:
             if hf._indices is not None:
                 table = table.take(hf._indices.column(0))
             try:
-                values = torch.tensor(_column_to_numpy(table, key)).reshape(len(table), *one.shape[1:])
+                values = torch.tensor(column_to_numpy(table, key)).reshape(len(table), *one.shape[1:])
             except (pa.ArrowInvalid, pa.ArrowNotImplementedError, ValueError, RuntimeError):
                 values = None  # not a dense array (ragged lists, strings): LeRobot's path answers
             if values is not None and torch.equal(values[:1], one):
@@ -75,15 +75,6 @@ def _query_hf_dataset(self, query_indices: dict[str, list[int]]) -> dict:
     return result
 
 
-def _dense(table: pa.Table, key: str) -> np.ndarray:
-    """A numeric column, nested lists flattened, as (rows, values) in its own dtype (ints stay exact)."""
-    col = table[key].combine_chunks()
-    values = getattr(col, "storage", col)  # HF datasets' Array2D extension type wraps plain lists
-    while pa.types.is_list(values.type) or pa.types.is_fixed_size_list(values.type):
-        values = values.flatten()
-    return values.to_numpy(zero_copy_only=False).reshape(len(col), -1)
-
-
 def _row_columns(hf: datasets.Dataset, first: dict) -> dict[str, torch.Tensor] | None:
     """Every column of `hf`, shaped and typed as LeRobot's row `first` holds it; None when one of them is not a
     dense numeric array or they would take more than ROW_CACHE_MAX_BYTES."""
@@ -97,7 +88,8 @@ def _row_columns(hf: datasets.Dataset, first: dict) -> dict[str, torch.Tensor] |
     columns = {}
     for key, like in first.items():
         try:
-            dense = np.require(_dense(table.select([key]), key), requirements="W")  # Arrow's buffers are read-only
+            dense = column_to_numpy(table.select([key]), key, dtype=None)  # own dtype: integers stay exact
+            dense = np.require(dense, requirements="W")  # Arrow's buffers are read-only
             values = torch.from_numpy(dense).to(like.dtype)
             columns[key] = values.reshape(len(table), *like.shape)
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError, ValueError, RuntimeError, TypeError):

@@ -28,14 +28,17 @@ from lerobot_cyclemanip.history_sampling import history_indices, progress_bins
 CYCLE_COUNT = "cycle.count"  # cycles completed before the frame (cyclemanip generate / annotate)
 
 
-def _column_to_numpy(table: pa.Table, key: str) -> np.ndarray:
-    """A fixed-size-list or (nested) list column as a dense (rows, ...) float32 array."""
+def column_to_numpy(table: pa.Table, key: str, dtype=np.float32) -> np.ndarray:
+    """A fixed-size-list or (nested) list column as a dense (rows, values) array, in `dtype` (None: the
+    column's own, so that integers stay exact)."""
     col = table[key].combine_chunks()
-    col = getattr(col, "storage", col)  # HF datasets' Array2D extension type wraps plain lists
-    values = col
+    values = getattr(col, "storage", col)  # HF datasets' Array2D extension type wraps plain lists
     while pa.types.is_list(values.type) or pa.types.is_fixed_size_list(values.type):
         values = values.flatten()
-    return values.to_numpy(zero_copy_only=False).astype(np.float32, copy=False).reshape(len(col), -1)
+    dense = values.to_numpy(zero_copy_only=False)
+    if dtype is not None:
+        dense = dense.astype(dtype, copy=False)
+    return dense.reshape(len(col), -1)
 
 
 class EpisodeHistoryStore:
@@ -72,13 +75,13 @@ class EpisodeHistoryStore:
         self.episode_start = np.arange(len(index)) - self.frame_index
         _, inverse, counts = np.unique(episode, return_inverse=True, return_counts=True)
         self.episode_length = counts[inverse]
-        self.cycle_count = _column_to_numpy(table, CYCLE_COUNT)[order, 0].astype(np.int64) if cycle_counts else None
+        self.cycle_count = column_to_numpy(table, CYCLE_COUNT)[order, 0].astype(np.int64) if cycle_counts else None
         lowdim = (history_key, recent_key, action_key) + ((high_key,) if high_is_lowdim else ())
-        self.columns = {k: _column_to_numpy(table, k)[order] for k in lowdim if k}
+        self.columns = {k: column_to_numpy(table, k)[order] for k in lowdim if k}
         self.history_key, self.recent_key, self.action_key = history_key, recent_key, action_key
         self.points = None
         if high_key is not None and not high_is_lowdim:  # a point-cloud column; images come from VideoHistory
-            flat = _column_to_numpy(table, high_key)[order]
+            flat = column_to_numpy(table, high_key)[order]
             channels_stored = 6 if flat.shape[1] % 6 == 0 else 3
             cloud = flat.reshape(len(flat), -1, channels_stored)
             self.points = np.ascontiguousarray(cloud[:, :num_points, :point_channels])
@@ -172,7 +175,7 @@ def _sorted_columns(root: str | Path, keys: list[str]) -> tuple[dict[str, np.nda
     files = sorted((Path(root) / "data").glob("*/*.parquet"))
     table = pa.concat_tables([pq.read_table(f, columns=["index", "episode_index", *keys]) for f in files])
     order = np.argsort(table["index"].to_numpy(), kind="stable")
-    return {k: _column_to_numpy(table, k)[order] for k in keys}, table["episode_index"].to_numpy()[order]
+    return {k: column_to_numpy(table, k)[order] for k in keys}, table["episode_index"].to_numpy()[order]
 
 
 def relative_action_stats(root: str | Path, state_key: str, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -196,7 +199,7 @@ def pose_difference_std(root: str | Path, key: str) -> np.ndarray:
     files = sorted((Path(root) / "data").glob("*/*.parquet"))
     table = pa.concat_tables([pq.read_table(f, columns=["index", "frame_index", key]) for f in files])
     order = np.argsort(table["index"].to_numpy(), kind="stable")
-    values = _column_to_numpy(table, key)[order]
+    values = column_to_numpy(table, key)[order]
     same_episode = table["frame_index"].to_numpy()[order][1:] > 0
     diffs = np.diff(values, axis=0)[same_episode]
     if len(diffs) == 0:
