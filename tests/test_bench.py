@@ -1,8 +1,9 @@
 """`cyclemanip bench --preset smoke` end to end (the real generate, lerobot-train, cyclemanip eval), its
 outputs, and resuming: what is finished is reused. It asserts nothing about success rates.
 
-The smoke run trains the cyclemanip diffusion head (bottle shaking only, by the preset) and LeRobot's ACT on
-both tasks: three rows, the cyclemanip family, a stock policy and a method the preset restricts. The regression
+The smoke run trains the cyclemanip diffusion head on bottle shaking and LeRobot's ACT on block hammering (each
+restricted to one task by the preset, so that the run trains twice): two rows, the cyclemanip family and a stock
+policy, in the two-task layout with a gap in each row. The regression
 head, the cpu preset's default, is trained and evaluated through the same lerobot-train / lerobot-eval by
 tests/test_policy_state.py."""
 
@@ -33,18 +34,19 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     first = bench(out)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
     rows = json.loads((out / "results.json").read_text())
-    # the diffusion-head row runs on bottle shaking only; rows keep the task-then-method order
+    # each method runs on its one task; rows keep the task-then-method order
     assert [(r["task"], r["method"]) for r in rows] == [
-        ("bottle_shaking", "cyclemanip_diffusion"), ("bottle_shaking", "act"), ("block_hammering", "act")]
+        ("bottle_shaking", "cyclemanip_diffusion"), ("block_hammering", "act")]
     for r in rows:
         assert r["episodes"] == 2 and r["training_steps"] == 4 and 0 <= r["success_rate"] <= 100
         assert r["cycle_deviation"] >= 0 and sorted(r["per_n"]) == ["1", "2"]
         assert sum(r["outcomes"].values()) == r["episodes"]
         assert r["preset"] == "smoke" and r["obs"].startswith("object state")
-    assert [r["head"] for r in rows] == ["diffusion", "act", "act"]
-    assert "| bottle_shaking | act | act |" in (out / "results.md").read_text()
+    assert [r["head"] for r in rows] == ["diffusion", "act"]
+    assert "| block_hammering | act | act |" in (out / "results.md").read_text()
     assert "| never handled the object |" in (out / "results.md").read_text()
-    assert "runs only on bottle_shaking: not on block_hammering" in first.stdout
+    assert "cyclemanip_diffusion runs only on bottle_shaking: not on block_hammering" in first.stdout
+    assert "act runs only on block_hammering: not on bottle_shaking" in first.stdout
     # the datasets: state only (no video, no cloud), half of the episodes noise-injected
     gen = json.loads((out / "datasets" / "block_hammering" / "meta" / "cyclemanip.json").read_text())
     assert gen["state_only"] and sum(e["noisy"] for e in gen["episodes"]) == 4
@@ -55,8 +57,8 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     assert cfg["high_overhead_key"] == "observation.environment_state" and cfg["head"] == "diffusion"
     # every method stops at half the horizon of its cosine (1 warm-up step, horizon 8): the optimizer's rate
     # after 4 steps, as lerobot-train saved it, is the cosine's value there, not the annealed end of the run
-    for method, peak in (("cyclemanip_diffusion", 3e-4), ("act", 3e-4)):
-        state = out / "train" / "bottle_shaking" / method / "checkpoints" / "000004" / "training_state"
+    for task, method, peak in (("bottle_shaking", "cyclemanip_diffusion", 3e-4), ("block_hammering", "act", 3e-4)):
+        state = out / "train" / task / method / "checkpoints" / "000004" / "training_state"
         lr = json.loads((state / "optimizer_param_groups.json").read_text())[0]["lr"]
         assert lr == pytest.approx(peak * cosine_horizon_factor(4, 1, 8)) and lr > 0.5 * peak, method
     eff = json.loads((out / "efficiency.json").read_text())
@@ -102,6 +104,9 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     diff = rows[0]
     assert (f"| cyclemanip_diffusion | {diff['success_rate']:.1f} / {diff['cycle_deviation']:.2f} | - | "
             f"{diff['success_rate']:.1f} / {diff['cycle_deviation']:.2f} (1 of 2 tasks) |") in text
+    stock = rows[1]
+    assert (f"| act | - | {stock['success_rate']:.1f} / {stock['cycle_deviation']:.2f} | "
+            f"{stock['success_rate']:.1f} / {stock['cycle_deviation']:.2f} (1 of 2 tasks) |") in text
     # the run's cost: one timeline entry per child process (with its wall time), summed per kind of step
     timeline = [json.loads(line) for line in (out / "timeline.jsonl").read_text().splitlines()]
     steps = [e["step"] for e in timeline]
@@ -113,7 +118,7 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     assert cost["invocations"] == 1 and cost["wall_s"] >= max(e["seconds"] for e in timeline[:-1])
     assert {"datasets", "train", "validation", "eval"} <= set(cost["step_s"])
     trainings = [e["seconds"] for e in timeline if e["step"].startswith("train/")]
-    assert len(trainings) == 3 and cost["step_s"]["train"] == pytest.approx(sum(trainings))
+    assert len(trainings) == 2 and cost["step_s"]["train"] == pytest.approx(sum(trainings))
     assert "What this folder's run cost:" in text
 
     # Rerun: everything finished is reused; a deleted evaluation is redone, and only it. A folder whose
@@ -122,16 +127,16 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     (out / "settings.json").write_text(json.dumps(settings))
     ckpt = out / "train" / "bottle_shaking" / "cyclemanip_diffusion" / "checkpoints" / "000004" / "pretrained_model"
     stamp = (ckpt / "model.safetensors").stat().st_mtime
-    (out / "eval" / "bottle_shaking" / "act" / "cycle_metrics.json").unlink()
+    (out / "eval" / "block_hammering" / "act" / "cycle_metrics.json").unlink()
     second = bench(out, "--extrapolate", "9-10")
     assert second.returncode == 0, second.stderr[-3000:]
     assert "[bench] training" not in second.stdout and "[bench] generating" not in second.stdout
     assert "validating" not in second.stdout
-    assert "[bench] evaluating act on bottle_shaking" in second.stdout and "evaluating cyclemanip_diffusion " not in second.stdout
+    assert "[bench] evaluating act on block_hammering" in second.stdout and "evaluating cyclemanip_diffusion " not in second.stdout
     assert (ckpt / "model.safetensors").stat().st_mtime == stamp
     # the resume's own steps are only what it redid; the cost now spans both invocations
     redone = [json.loads(line)["step"] for line in (out / "timeline.jsonl").read_text().splitlines()][len(timeline):]
-    assert redone[0] == "eval/bottle_shaking/act" and "run" in redone
+    assert redone[0] == "eval/block_hammering/act" and "run" in redone
     assert not [s for s in redone if s.split("/")[0] in ("datasets", "train", "validation")]
     assert json.loads((out / "cost.json").read_text())["invocations"] == 2
     # ... and every trained policy evaluated at N = 9, 10, which no dataset commanded

@@ -25,6 +25,13 @@ def test_every_task_trains_and_evaluates_from_its_object_state(tmp_path):
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     rows = json.loads((out / "results.json").read_text())
     assert [r["task"] for r in rows] == list(ALL_TASKS) and {r["method"] for r in rows} == {"cyclemanip"}
+    log = (out / "datasets" / "generate.log").read_text()
+    for task in ALL_TASKS:  # one dataset per task, named after it, each summarised in the generate's log
+        record = json.loads((out / "datasets" / task / "meta" / "cyclemanip.json").read_text())
+        assert record["plan"]["task"] == task and record["plan"]["repo_id"] == f"local/bench_{task}"
+        assert f"{task}: 2 episodes" in log
+    morse = json.loads((out / "datasets" / "morse_tapping" / "meta" / "cyclemanip.json").read_text())
+    assert [e["target_cycles"] for e in morse["episodes"]] == [9, 9]  # SOS is 9 taps whatever --cycles says
     for r in rows:
         assert r["episodes"] == 1 and r["training_steps"] == 2 and sum(r["outcomes"].values()) == 1
         assert r["obs"].startswith("object state") and 0 <= r["success_rate"] <= 100

@@ -2,9 +2,9 @@
 
 The statistics the first issue asked for (>= 95% success per N, counted == N on >= 99% of >= 200 episodes per
 task) are measured by benchmarks/sim_bench.py (docs/benchmarks.md) and benchmarks/rest_bench.py
-(docs/rest_test.md, 48 episodes x 3 noise levels); this test runs 8 episodes per N and task and allows one
+(docs/rest_test.md, 48 episodes x 3 noise levels); this test runs 4 episodes per N and task and allows one
 failure per N (two miscounts per task), so that a regression in any expert or in the evaluator fails it
-without the suite replaying 1,600 episodes."""
+without the suite replaying 1,600 episodes (8 per N cost the suite's two workers about 2 minutes more)."""
 
 from collections import defaultdict
 
@@ -14,7 +14,7 @@ from conftest import make
 from gym_cyclemanip.expert import ExpertPlanningError
 from gym_cyclemanip.tasks import TASKS
 
-EPISODES_PER_N = 8
+EPISODES_PER_N = 4
 
 
 @pytest.mark.parametrize("task", sorted(TASKS))

@@ -194,16 +194,3 @@ def test_stock_diffusion_trains_on_it_and_lerobot_eval_runs_on_our_env(dataset, 
     overall = json.loads((ev / "eval_info.json").read_text())["overall"]
     assert overall["n_episodes"] == 2 and overall["pc_success"] == 0.0  # 4 training steps cannot succeed
     assert len(list((ev / "videos").rglob("*.mp4"))) == 2
-
-
-def test_task_all_builds_one_dataset_per_task(tmp_path):
-    from gym_cyclemanip.tasks import TASKS
-
-    out = cli("generate", "--task", "all", "--episodes", 1, "--cycles", "2", "--root", tmp_path / "all",
-              "--repo-id", "local/bench", *SMALL).stdout
-    for task in TASKS:
-        root = tmp_path / "all" / task
-        record = json.loads((root / "meta" / "cyclemanip.json").read_text())
-        assert record["plan"]["task"] == task and record["plan"]["repo_id"] == f"local/bench_{task}"
-        assert record["episodes"][0]["target_cycles"] == (TASKS[task].fixed_cycles or 2)  # morse: 9
-        assert f"{task}: 1 episodes" in out

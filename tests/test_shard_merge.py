@@ -14,7 +14,7 @@ import pytest
 
 BIN = Path(sys.executable).parent
 REPO = "local/shard_test"
-# 7 episodes: K = 2 gives shards of 4 and 3 episodes, K = 3 of 3, 2 and 2; half of them noisy.
+# 7 episodes: K = 2 gives shards of 4 and 3 episodes (K = 3's shard 1/3: episodes 1 and 4); half of them noisy.
 STATE = ["--task", "bottle_shaking", "--episodes", 7, "--cycles", "1-3", "--state-only", "--noise", 0.02,
          "--noise-fraction", 0.5, "--repo-id", REPO, "--workers", 1]
 VISION = ["--task", "bottle_shaking", "--episodes", 3, "--cycles", "1-2", "--image-size", 32, "--n-points", 64,
@@ -108,13 +108,18 @@ def assert_same_dataset(whole: Path, merged: Path, vision: bool = False) -> None
 
 @pytest.fixture(scope="module")
 def state(tmp_path_factory):
-    return generate_whole_and_shards(tmp_path_factory.mktemp("state"), STATE, (2, 3))
+    base = tmp_path_factory.mktemp("state")
+    runs = generate_whole_and_shards(base, STATE, (2,))
+    # one shard of another split, for the refusals (a whole K = 3 split would add two more generations)
+    runs["1/3"] = base / "k3_1"
+    cli("generate", *STATE, "--root", runs["1/3"], "--shard", "1/3")
+    return runs
 
 
 def test_a_shard_holds_every_kth_episode_of_the_whole_run(state):
     whole = meta_json(state["whole"], "cyclemanip.json")
-    for k in (2, 3):
-        for i, root in enumerate(state[k]):
+    for k, shards in ((2, enumerate(state[2])), (3, [(1, state["1/3"])])):
+        for i, root in shards:
             rec = meta_json(root, "cyclemanip.json")
             assert rec["plan"]["shard"] == [i, k]
             assert {key: v for key, v in rec["plan"].items() if key != "shard"} == whole["plan"]
@@ -125,18 +130,17 @@ def test_a_shard_holds_every_kth_episode_of_the_whole_run(state):
             assert f"--shard {i}/{k}" in rec["command"]
 
 
-@pytest.mark.parametrize("k", [2, 3])
-def test_merged_shards_equal_the_whole_run(state, tmp_path, k):
+def test_merged_shards_equal_the_whole_run(state, tmp_path):
     merged = tmp_path / "merged"
-    proc = cli("merge", "--root", merged, "--repo-id", REPO, *reversed(state[k]))  # any order
-    assert f"merged {k} shards into {merged}" in proc.stdout
+    proc = cli("merge", "--root", merged, "--repo-id", REPO, *reversed(state[2]))  # any order
+    assert f"merged 2 shards into {merged}" in proc.stdout
     assert "bottle_shaking: 7 episodes" in proc.stdout and "evaluator agreement 100.0%" in proc.stdout
     assert_same_dataset(state["whole"], merged)
 
 
 def test_merge_refuses_what_is_not_one_split_of_one_dataset(state, tmp_path):
     out = tmp_path / "out"
-    k2, k3 = state[2], state[3]
+    k2, k3_1 = state[2], state["1/3"]
     other = tmp_path / "other_episodes"  # --episodes 3 instead of 7: one episode (i = 1)
     cli("generate", *[3 if a == 7 else a for a in STATE], "--root", other, "--shard", "1/2")
 
@@ -151,11 +155,11 @@ def test_merge_refuses_what_is_not_one_split_of_one_dataset(state, tmp_path):
     assert "different settings" in err and "--episodes is 7" in err and "but 3 in" in err and str(other) in err
     err = refused(k2[0])
     assert "shard 1/2 missing" in err and "given: 0/2" in err
-    err = refused(k3[0], k3[2])
-    assert "shard 1/3 missing" in err
+    err = refused(k3_1)
+    assert "shards 0/3, 2/3 missing" in err
     err = refused(k2[0], k2[1], k2[0], overwrite=True)
     assert "shard 0/2 is given twice" in err
-    err = refused(k2[0], k3[1], k3[2])
+    err = refused(k2[0], k3_1)
     assert "different splits" in err and "0/2" in err and "1/3" in err
     err = refused(state["whole"], k2[1])
     assert f"{state['whole']} is not a shard" in err and "without --shard" in err

@@ -122,7 +122,8 @@ PRESETS = {
     # checks the pipeline and asserts nothing about success.
     "smoke": Preset(demos=8, steps=4, batch_size=4, eval_episodes=2, save_freq=4, episode_length=30,
                     state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
-                    method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
+                    # one task per method: two trainings, and still the paper's two-task layout with a gap each
+                    method_tasks={"cyclemanip_diffusion": ["bottle_shaking"], "act": ["block_hammering"]},
                     ensemble_candidates=[0.01, -1.0], validation_episodes=2, extrapolate_episodes=2,
                     cyclemanip=["--policy.preset=cpu_state", "--policy.fusion_dim=32", "--policy.regression_hidden=32",
                                 "--policy.history_d_model=16", "--policy.history_ff=32", "--policy.down_dims=[32,64]",
