@@ -248,7 +248,9 @@ PRESETS["cpu_cloud_960"] = replace(PRESETS["cpu_cloud"], demos=960)
 PRESETS["cpu_cloud_960_seed1001"] = replace(PRESETS["cpu_cloud_960"], train_seed=1001)  # the spread, measured
 # Both levers at once: twice the demonstrations (77.1% at 14,000 steps from seed 1000, against 70.8-72.9% at 480)
 # and the run carried on to the end of its cosine (480 demonstrations: 72.9% -> 83.3%), resumed from the 14,000-step
-# checkpoint in a copy of its bench folder as cpu_cloud_28k was.
+# checkpoint in a copy of its bench folder as cpu_cloud_28k was. Measured: 87.5% / Cyc 0.13 (seed 1000) and
+# 85.4% / 0.13 (seed 1001) on hammering's 48 unseen seeds, the first recipe at issue 27's goal on both seeds
+# (docs/results.md). Its other methods (no progress head, the short window) train the same 28,000 steps from scratch.
 PRESETS["cpu_cloud_960_28k"] = replace(PRESETS["cpu_cloud_960"], steps=2 * CPU_STEPS)
 PRESETS["cpu_cloud_960_28k_seed1001"] = replace(PRESETS["cpu_cloud_960_28k"], train_seed=1001)  # ... its second seed
 
