@@ -61,7 +61,10 @@ def export_checkpoint(bench: Path, task: str, method: str, out: Path, half: bool
         if not overwrite:
             raise FileExistsError(f"{out} exists and is not an empty folder; pass --overwrite to replace it "
                                   "(nothing was changed)")
-        shutil.rmtree(out) if out.is_dir() else out.unlink()
+        if out.is_dir():
+            shutil.rmtree(out)
+        else:
+            out.unlink()
     shutil.copytree(source, out, dirs_exist_ok=True)
     config = json.loads((out / "config.json").read_text())
     config["pretrained_path"] = str(source)  # where it came from

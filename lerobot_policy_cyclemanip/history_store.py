@@ -75,7 +75,9 @@ class EpisodeHistoryStore:
         self.episode_start = np.arange(len(index)) - self.frame_index
         _, inverse, counts = np.unique(episode, return_inverse=True, return_counts=True)
         self.episode_length = counts[inverse]
-        self.cycle_count = column_to_numpy(table, CYCLE_COUNT)[order, 0].astype(np.int64) if cycle_counts else None
+        self.cycle_count = None
+        if cycle_counts:  # the column's own integers, not through float32
+            self.cycle_count = column_to_numpy(table, CYCLE_COUNT, dtype=None)[order, 0].astype(np.int64)
         lowdim = (history_key, recent_key, action_key) + ((high_key,) if high_is_lowdim else ())
         self.columns = {k: column_to_numpy(table, k)[order] for k in lowdim if k}
         self.history_key, self.recent_key, self.action_key = history_key, recent_key, action_key
