@@ -521,7 +521,7 @@ def main() -> None:
     p.add_argument("--eval-policy", default=None, help="checkpoint to evaluate: a path, or `trained` for the 1-process "
                    f"run of part 2 (default: the shipped {SHIPPED.relative_to(REPO_ROOT)} if present, else `trained`)")
     p.add_argument("--eval-episodes", type=int, help="episodes per evaluation (default 8; 2 with --quick)")
-    p.add_argument("--eval-batches", help="comma-separated batch sizes (default 1,2,4,8; 1,2 with --quick)")
+    p.add_argument("--eval-batches", help="comma-separated batch sizes (default 1,2,4,8; 2 with --quick)")
     p.add_argument("--async-batches", help="batch sizes also run with async envs (default 2,4,8; 2 with --quick)")
     p.add_argument("--eval-episode-length", type=int, help="cut episodes at this many steps (default: the task's "
                    "limit; 40 with --quick)")
@@ -546,7 +546,7 @@ def main() -> None:
     batch = args.batch_size or (16 if q else 64)
     log_freq = args.log_freq or (4 if q else 20)
     eval_episodes = args.eval_episodes or (2 if q else 8)
-    batches = [int(b) for b in (args.eval_batches or ("1,2" if q else "1,2,4,8")).split(",")]
+    batches = [int(b) for b in (args.eval_batches or ("2" if q else "1,2,4,8")).split(",")]
     async_batches = [int(b) for b in (args.async_batches or ("2" if q else "2,4,8")).split(",") if int(b) > 1]
     episode_length = args.eval_episode_length or (40 if q else None)
     render_episodes = args.render_episodes or (1 if q else 2)

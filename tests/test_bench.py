@@ -132,6 +132,8 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     assert second.returncode == 0, second.stderr[-3000:]
     assert "[bench] training" not in second.stdout and "[bench] generating" not in second.stdout
     assert "validating" not in second.stdout
+    assert first.stdout.count("select_action latency") == 2 and "latency" not in second.stdout  # checkpoints unchanged
+    assert json.loads((out / "efficiency.json").read_text()) == eff
     assert "[bench] evaluating act on block_hammering" in second.stdout and "evaluating cyclemanip_diffusion " not in second.stdout
     assert (ckpt / "model.safetensors").stat().st_mtime == stamp
     # the resume's own steps are only what it redid; the cost now spans both invocations

@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parent.parent
 
 
 def test_demo_generates_every_task_then_runs_the_shipped_policy(tmp_path):
-    from test_viz import entities
+    from test_viz import entities, series
 
     from gym_cyclemanip.tasks import TASKS
 
@@ -31,7 +31,12 @@ def test_demo_generates_every_task_then_runs_the_shipped_policy(tmp_path):
     assert report["target_cycles"] == 1 + 424242 % 8  # the eval wrapper spreads N over seeds
     videos = list((out / "policy_eval").rglob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 10_000
-    assert {"/camera/head", "/cycles/count"} <= entities(out / "policy_episode.rrd")
+    # the rerun recording shows what the policy read (the shipped cloud policy's input cloud) and its progress
+    # head's prediction against the true progress, frame by frame
+    rrd = out / "policy_episode.rrd"
+    assert {"/camera/head", "/world/point_cloud", "/cycles/count"} <= entities(rrd)
+    predicted, true = series(rrd, "/progress/predicted"), series(rrd, "/progress/true")
+    assert len(predicted) == len(true) > 10 and all(0 <= v <= 1 for _, v in predicted)
     assert f"commanded {report['target_cycles']}, counted {report['counted_cycles']}" in proc.stdout
     # the progress output is not interleaved with encoder chatter
     assert "Starting second pass" not in proc.stderr

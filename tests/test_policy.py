@@ -156,7 +156,7 @@ def test_overfit_a_few_episodes_both_losses_fall(dataset):
     assert np.mean(prog[last]) < 0.6 * np.mean(prog[first]), (prog[first], prog[last])
 
 
-def test_lerobot_train_with_workers_resume_then_lerobot_eval(dataset, tmp_path):
+def test_lerobot_train_with_workers_resume_then_cyclemanip_eval(dataset, tmp_path):
     out = tmp_path / "train"
     common = [f"--dataset.repo_id={REPO}", f"--dataset.root={dataset}", f"--output_dir={out}", "--batch_size=4",
               "--log_freq=1"]
@@ -171,15 +171,9 @@ def test_lerobot_train_with_workers_resume_then_lerobot_eval(dataset, tmp_path):
                   "--steps=4", "--save_freq=2", "--num_workers=0")
     assert "step:4" in resumed.stdout + resumed.stderr
     assert (out / "checkpoints" / "000004" / "pretrained_model" / "model.safetensors").exists()
-    ev = tmp_path / "eval"
-    run(BIN / "lerobot-eval", f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
-        "--env.type=cyclemanip", "--env.task=BottleShaking-v0", "--env.obs_type=point_cloud",
-        "--env.image_size=64", "--env.n_points=256", "--env.episode_length=20", "--eval.n_episodes=2",
-        "--eval.batch_size=2", "--eval.use_async_envs=true", "--policy.device=cpu", f"--output_dir={ev}")
-    info = json.loads((ev / "eval_info.json").read_text())
-    assert info["overall"]["n_episodes"] == 2
-    # the same through `cyclemanip eval` (lerobot-eval's flags, plus the cycle metrics it cannot report), here
-    # with a synchronous vector env of batch 1
+    # `cyclemanip eval`: lerobot-eval (run as its child, with its flags) plus the cycle metrics it cannot report,
+    # here with a synchronous vector env of batch 1 (lerobot-eval itself, with async envs, runs the cloud preset's
+    # checkpoint in test_policy_cloud.py; the policy in rerun is in test_demo.py)
     cm = tmp_path / "cm_eval"
     run(BIN / "cyclemanip", "eval", f"--policy.path={out / 'checkpoints' / 'last' / 'pretrained_model'}",
         "--env.task=BottleShaking-v0", "--env.obs_type=point_cloud", "--env.image_size=64", "--env.n_points=256",
@@ -189,15 +183,6 @@ def test_lerobot_train_with_workers_resume_then_lerobot_eval(dataset, tmp_path):
     assert metrics["overall"]["episodes"] == 3 and metrics["seeds"] == [1000, 1001, 1002]
     assert sorted(metrics["per_n"]) == ["1", "2", "3"]  # N = 1 + seed mod 8
     assert metrics["lerobot_pc_success"] == 100.0 * metrics["overall"]["success_rate"] / 100.0
-    # one evaluation episode in rerun: predicted progress from the policy's head against the true progress
-    from test_viz import entities, series
-
-    rrd = tmp_path / "eval.rrd"
-    run(BIN / "cyclemanip", "viz", "--policy", out / "checkpoints" / "last" / "pretrained_model", "--task",
-        "bottle_shaking", "--seed", 1003, "--max-steps", 12, "--save", rrd)
-    assert {"/camera/head", "/world/point_cloud", "/cycles/count"} <= entities(rrd)
-    predicted, true = series(rrd, "/progress/predicted"), series(rrd, "/progress/true")
-    assert len(predicted) == len(true) == 12 and all(0 <= v <= 1 for _, v in predicted)
 
 
 def test_checkpoint_loads_back_and_reproduces_actions(dataset, tmp_path):

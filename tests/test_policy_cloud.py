@@ -76,8 +76,8 @@ def test_the_cloud_checkpoint_runs_in_lerobot_eval_and_is_refused_without_clouds
     ev = tmp_path / "eval"
     run(BIN / "lerobot-eval", f"--policy.path={ckpt}", "--env.type=cyclemanip", "--env.task=BottleShaking-v0",
         "--env.obs_type=point_cloud", "--env.image_size=64", "--env.n_points=64", "--env.episode_length=15",
-        "--eval.n_episodes=2", "--eval.batch_size=2", "--eval.use_async_envs=false", "--policy.device=cpu",
-        f"--output_dir={ev}")
+        "--eval.n_episodes=2", "--eval.batch_size=2", "--eval.use_async_envs=true", "--policy.device=cpu",
+        f"--output_dir={ev}")  # async: each env in its own process, as lerobot-eval runs it by default
     info = json.loads((ev / "eval_info.json").read_text())
     assert info["overall"]["n_episodes"] == 2 and np.isfinite(info["overall"]["avg_sum_reward"])
     state_env = refused(BIN / "cyclemanip", "eval", f"--policy.path={ckpt}", "--env.task=BottleShaking-v0",

@@ -79,7 +79,8 @@ def test_training_rows(bench):
 def test_evaluation_rows(bench):
     _, results, _ = bench
     e = results["measured"]["evaluation"]
-    assert {(r["batch_size"], r["async_envs"]) for r in e["rows"].values()} == {(1, False), (2, False), (2, True)}
+    # --quick: one batch size, with and without async envs (the default sizes take the same code path)
+    assert {(r["batch_size"], r["async_envs"]) for r in e["rows"].values()} == {(2, False), (2, True)}
     for r in e["rows"].values():
         assert r["episodes"] == e["episodes"] and r["episodes_per_s"] > 0 and r["env_steps"] > 0
         assert "--env.obs_type=state" in r["command"]

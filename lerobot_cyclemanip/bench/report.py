@@ -226,7 +226,7 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
     (out / "cost.json").write_text(json.dumps(cost, indent=2))
 
     base = efficiency.get("diffusion")
-    eff = ["# Efficiency, measured in the same run", "",
+    eff = ["# Efficiency, measured on this folder's checkpoints (a rerun keeps an unchanged checkpoint's numbers)", "",
            "Train step = LeRobot's logged update + data time per step (mean over the logged steps after the first); "
            "peak RSS of the training process; select_action = mean over 60 calls on dataset observations, batch "
            "1, one torch thread. Ratios against `diffusion` (first task).", "",

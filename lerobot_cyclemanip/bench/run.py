@@ -27,11 +27,20 @@ from lerobot_cyclemanip.bench.steps import (
 
 def measure_efficiency(out: Path, jobs: list[tuple[str, str]], ckpts: dict, roots: dict) -> dict:
     """Per method (on the first task that runs it): parameters, logged train step time, the training's peak
-    memory and select_action latency."""
+    memory and select_action latency. A rerun reuses a method's entry in efficiency.json while the checkpoint it
+    was measured on is unchanged: the latency takes a child process per method, one after another (timed alone)."""
+    saved = out / "efficiency.json"
+    previous = json.loads(saved.read_text()) if saved.exists() else {}
     efficiency = {}
     for task, method in jobs:
         if method in efficiency:  # measured once per method, on the first task that runs it
             continue
+        weights = ckpts[(task, method)] / "model.safetensors"
+        measured_on = {"checkpoint": str(ckpts[(task, method)]), "checkpoint_mtime": weights.stat().st_mtime}
+        if all(previous.get(method, {}).get(k) == v for k, v in measured_on.items()):
+            efficiency[method] = previous[method]
+            continue
+        print(f"[bench] measuring {method}'s select_action latency", flush=True)
         log = out / "train" / task / f"{method}.log"
         curve = training_curve(log)[1:] or training_curve(log)
         mem_file = out / "train" / task / f"{method}.memory.json"
@@ -39,7 +48,7 @@ def measure_efficiency(out: Path, jobs: list[tuple[str, str]], ckpts: dict, root
             "params": logged_params(log),
             "train_step_s": sum(r.get("updt_s", 0) + r.get("data_s", 0) for r in curve) / max(len(curve), 1),
             "peak_rss_mb": json.loads(mem_file.read_text())["peak_rss_mb"] if mem_file.exists() else 0.0,
-            "select_action_ms": select_action_latency_ms(ckpts[(task, method)], roots[task])}
+            "select_action_ms": select_action_latency_ms(ckpts[(task, method)], roots[task]), **measured_on}
     return efficiency
 
 
