@@ -36,13 +36,36 @@ class PointCloudEncoder(nn.Module):
         self.point_mlp = _mlp_ln([in_channels, *widths], norm)
         self.out = nn.Sequential(nn.Linear(widths[-1], out_dim), nn.LayerNorm(out_dim))
         self.out_dim = out_dim
+        self.norm = norm
 
     def forward(self, points: Tensor) -> Tensor:
         """(..., N, C) points (already normalised) -> (..., out_dim)."""
-        # max, not amax: the same values and (past the ReLU) the same gradients, and its backward is a scatter
-        # to the arg-max instead of amax's full-size comparison mask: 3.3x cheaper at (64, 4, 128, 128) on one
-        # core, 0.03 s of a cpu_cloud training step.
-        return self.out(self.point_mlp(points).max(dim=-2).values)
+        if self.norm or not torch.is_grad_enabled():
+            # max, not amax: the same values and (past the ReLU) the same gradients, and its backward is a
+            # scatter to the arg-max instead of amax's full-size comparison mask
+            return self.out(self.point_mlp(points).max(dim=-2).values)
+        return self.out(self._pooled_with_sparse_backward(points))
+
+    def _pooled_with_sparse_backward(self, points: Tensor) -> Tensor:
+        """max over points of ReLU(last layer), computed for training so that only the points the max picks enter
+        the graph of the last (widest) layer: its output over every point is taken without autograd to find
+        each channel's arg-max point, then recomputed with autograd for that point alone. Without a LayerNorm
+        ReLU and max commute (ReLU is monotonic), so the value is the max's, and so is the gradient: max's own
+        backward sends each channel's gradient to its arg-max point only. It skips the last layer's full-size
+        weight and input gradients, the zero-filled (..., N, width) gradient of max and the ReLU over every
+        point: that layer holds most of the encoder's multiply-adds (64 x 128 of 3-32-64-128)."""
+        *body, last, _ = self.point_mlp  # Linear, ReLU, ..., Linear, ReLU (no LayerNorm)
+        h = points
+        for layer in body:
+            h = layer(h)
+        lead, (n, d) = h.shape[:-2], h.shape[-2:]
+        with torch.no_grad():
+            pick = last(h).max(dim=-2).indices  # (..., width): each channel's arg-max point
+            clouds = torch.arange(pick[..., 0].numel(), device=h.device).reshape(*lead, 1)
+            rows = (clouds * n + pick).reshape(-1)
+        # whole rows of the flattened input (a gather of contiguous d-vectors, and its backward an index_add)
+        picked = h.reshape(-1, d)[rows].reshape(*pick.shape, d)  # (..., width, d)
+        return torch.relu((picked * last.weight).sum(-1) + last.bias)
 
 
 class LowDimFrameEncoder(nn.Module):

@@ -117,3 +117,32 @@ def test_generate_with_a_real_cameras_depth(bench, tmp_path):
     proc = refused(BIN / "cyclemanip", "generate", "--task", "bottle_shaking", "--episodes", 1, "--state-only",
                    "--depth-noise", "--root", tmp_path / "state", "--repo-id", "local/state")
     assert "--state-only renders none" in proc.stderr and not (tmp_path / "state").exists()
+
+
+@pytest.mark.parametrize("lead", [(5,), (3, 4)])
+def test_the_cloud_encoders_training_path_is_the_max_pool_it_replaces(lead):
+    """Without a per-point LayerNorm the encoder trains through the arg-max points of its last layer only
+    (encoders.PointCloudEncoder._pooled_with_sparse_backward): the same features and the same gradients as the
+    plain max pool, which inference runs, to float rounding."""
+    import torch
+
+    from lerobot_policy_cyclemanip.encoders import PointCloudEncoder
+
+    torch.manual_seed(0)
+    enc = PointCloudEncoder(3, 16, (8, 16, 32), norm=False)
+    points = torch.randn(*lead, 40, 3)
+    sparse = enc(points)
+
+    def dense(p):
+        return enc.out(enc.point_mlp(p).max(dim=-2).values)
+
+    torch.testing.assert_close(sparse, dense(points))
+    weights = torch.randn_like(sparse)  # any downstream loss
+    grads = [torch.autograd.grad((f(points) * weights).sum(), list(enc.parameters())) for f in (enc, dense)]
+    for a, b in zip(*grads, strict=True):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    last = enc.point_mlp[-2]
+    assert last.weight.shape == (32, 16) and grads[0][4].shape == last.weight.shape
+    assert grads[0][4].abs().sum() > 0  # the last per-point layer learns through the picked points
+    with torch.no_grad():  # inference takes the plain max pool
+        torch.testing.assert_close(enc(points), dense(points))
