@@ -9,9 +9,11 @@ tests/test_policy_state.py."""
 
 import json
 import os
+import signal
 import shutil
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -22,15 +24,30 @@ from lerobot_policy_cyclemanip.lr_schedule import cosine_horizon_factor
 BIN = Path(sys.executable).parent
 
 
+BENCH = ["bench", "--tasks", "bottle_shaking,block_hammering", "--methods", "cyclemanip_diffusion,act", "--preset",
+         "smoke"]
+ENV = dict(os.environ, MUJOCO_GL="egl", HF_HUB_OFFLINE="1")
+
+
 def bench(out, *extra):
-    return subprocess.run([str(BIN / "cyclemanip"), "bench", "--tasks", "bottle_shaking,block_hammering", "--methods",
-                           "cyclemanip_diffusion,act", "--preset", "smoke", "--out", str(out), *extra],
-                          capture_output=True, text=True, env=dict(os.environ, MUJOCO_GL="egl", HF_HUB_OFFLINE="1"),
-                          timeout=1800)
+    return subprocess.run([str(BIN / "cyclemanip"), *BENCH, "--out", str(out), *extra], capture_output=True, text=True,
+                          env=ENV, timeout=1800)
 
 
 def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     out = tmp_path / "bench"
+    # A run cut off as a session's end cuts it (the bench and its children killed) still counts in the folder's
+    # cost: its invocation file keeps its wall time up to its last beat.
+    cut = subprocess.Popen([str(BIN / "cyclemanip"), *BENCH, "--out", str(out)], stdout=subprocess.DEVNULL,
+                           stderr=subprocess.DEVNULL, env=ENV, start_new_session=True)
+    deadline = time.time() + 600
+    while not any(json.loads(f.read_text())["seconds"] > 0 for f in (out / "invocations").glob("*.json")):
+        assert cut.poll() is None and time.time() < deadline, "the bench ended or wrote no beat"
+        time.sleep(0.5)
+    os.killpg(cut.pid, signal.SIGKILL)
+    cut.wait()
+    beat = json.loads(next((out / "invocations").glob("*.json")).read_text())
+    assert beat["seconds"] >= 10 and not beat["finished"]
     first = bench(out)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
     rows = json.loads((out / "results.json").read_text())
@@ -38,7 +55,9 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     assert [(r["task"], r["method"]) for r in rows] == [
         ("bottle_shaking", "cyclemanip_diffusion"), ("block_hammering", "act")]
     for r in rows:
-        assert r["episodes"] == 2 and r["training_steps"] == 4 and 0 <= r["success_rate"] <= 100
+        # the preset's per_task gives block hammering its own steps (every method of that task)
+        assert r["training_steps"] == {"bottle_shaking": 4, "block_hammering": 6}[r["task"]]
+        assert r["episodes"] == 2 and 0 <= r["success_rate"] <= 100
         assert r["cycle_deviation"] >= 0 and sorted(r["per_n"]) == ["1", "2"]
         assert sum(r["outcomes"].values()) == r["episodes"]
         assert r["preset"] == "smoke" and r["obs"].startswith("object state")
@@ -115,11 +134,12 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     assert steps.count("eval/bottle_shaking/cyclemanip_diffusion") == 1 and steps[-1] == "run"
     assert all(e["seconds"] > 0 and e["exit"] == 0 for e in timeline)
     cost = json.loads((out / "cost.json").read_text())
-    assert cost["invocations"] == 1 and cost["wall_s"] >= max(e["seconds"] for e in timeline[:-1])
+    assert cost["invocations"] == 2 and cost["cut_off"] == 1  # the cut-off one and this one
+    assert cost["wall_s"] >= max(e["seconds"] for e in timeline[:-1]) + beat["seconds"]
     assert {"datasets", "train", "validation", "eval"} <= set(cost["step_s"])
     trainings = [e["seconds"] for e in timeline if e["step"].startswith("train/")]
     assert len(trainings) == 2 and cost["step_s"]["train"] == pytest.approx(sum(trainings))
-    assert "What this folder's run cost:" in text
+    assert "What this folder's run cost:" in text and "1 of them cut off" in text
 
     # Rerun: everything finished is reused; a deleted evaluation is redone, and only it. A folder whose
     # evaluation-only settings differ is accepted (its evaluations record what they ran with).
@@ -140,7 +160,7 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     redone = [json.loads(line)["step"] for line in (out / "timeline.jsonl").read_text().splitlines()][len(timeline):]
     assert redone[0] == "eval/block_hammering/act" and "run" in redone
     assert not [s for s in redone if s.split("/")[0] in ("datasets", "train", "validation")]
-    assert json.loads((out / "cost.json").read_text())["invocations"] == 2
+    assert json.loads((out / "cost.json").read_text())["invocations"] == 3
     # ... and every trained policy evaluated at N = 9, 10, which no dataset commanded
     extra = json.loads((out / "extrapolate" / "9-10" / "results.json").read_text())
     assert [(r["task"], r["method"]) for r in extra] == [(r["task"], r["method"]) for r in rows]
@@ -226,12 +246,12 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
                     symlinks=True)
     shutil.copytree(out / "datasets" / "block_hammering", moved / "datasets" / "block_hammering")
     longer = train("block_hammering", "act", moved / "datasets" / "block_hammering", moved,
-                   replace(PRESETS["smoke"], steps=6))
-    assert longer == moved / "train" / "block_hammering" / "act" / "checkpoints" / "000006" / "pretrained_model"
+                   replace(PRESETS["smoke"], per_task={}, steps=8))  # hammering's 6 steps carried on to 8
+    assert longer == moved / "train" / "block_hammering" / "act" / "checkpoints" / "000008" / "pretrained_model"
     assert (longer / "model.safetensors").exists()
-    assert not (out / "train" / "block_hammering" / "act" / "checkpoints" / "000006").exists()
+    assert not (out / "train" / "block_hammering" / "act" / "checkpoints" / "000008").exists()
     state = longer.parent / "training_state"
-    assert json.loads((state / "training_step.json").read_text())["step"] == 6
+    assert json.loads((state / "training_step.json").read_text())["step"] == 8
     assert "resum" in (moved / "train" / "block_hammering" / "act.log").read_text().lower()
 
 
@@ -288,3 +308,19 @@ def test_every_cpu_preset_method_trains_half_of_one_cosine_horizon():
         own = f"--policy.scheduler_horizon_steps={horizon}" in flags  # cyclemanip: its policy preset's schedule
         trainer = "--scheduler.type=cosine_horizon" in flags and f"--scheduler.horizon_steps={horizon}" in flags
         assert own != trainer, (method, flags)
+
+
+def test_a_presets_per_task_changes_only_that_tasks_data_and_steps():
+    from lerobot_cyclemanip.bench.presets import Preset
+
+    p = PRESETS["cpu_cloud_per_task"]
+    assert p.for_task("bottle_shaking") == p  # no changes of its own: the run's settings
+    hammer = p.for_task("block_hammering")
+    assert (hammer.demos, hammer.steps) == (960, 28_000) and (p.demos, p.steps) == (480, 14_000)
+    assert method_flags("cyclemanip", hammer) == method_flags("cyclemanip", p)  # the same schedule and flags
+    assert p.describe("steps", ["bottle_shaking", "block_hammering"]) == "14000 (block_hammering: 28000)"
+    # the cpu preset's four tasks whose noisy experts could not make eight cycles at 0.02 rad
+    assert {t: PRESETS["cpu"].for_task(t).noise for t in ("block_hammering", "carrot_cutting", "egg_beating")} == {
+        "block_hammering": 0.02, "carrot_cutting": 0.005, "egg_beating": 0.01}
+    with pytest.raises(ValueError, match=r"may only change demos, steps, noise, noise_fraction"):
+        Preset(demos=1, steps=1, batch_size=1, eval_episodes=1, per_task={"bottle_shaking": {"batch_size": 8}})

@@ -18,6 +18,8 @@ commanded counts cover N = 1..8 evenly. Writes into DIR:
     results.md, results.json         Suc (%) and Cyc per task and method (+ episodes, seeds, steps), the paper's
                                      table layout (tasks as columns, an average), what the run cost
     timeline.jsonl, cost.json        each child process's wall time (added up over resumes) and their sums
+    invocations/                     each `cyclemanip bench` invocation's wall time, kept while it runs (a
+                                     cut-off run still counts, up to its last 10-s beat)
     efficiency.md                    params, train step time, peak memory, select_action latency; x diffusion
     plots/*.png                      success by N, counted-vs-commanded confusion, loss curves, progress accuracy
 
@@ -25,8 +27,9 @@ Resumable: a finished dataset, training or evaluation is reused; a training cut 
 last checkpoint with `--resume=true`. Presets: `smoke` (minutes; checks the pipeline, asserts nothing about
 success), `cpu` (state only, 14k steps of a 28k-step cosine: the issue-11 comparison on 2 cores, see
 docs/results.md for what it costs), `cpu_cloud` (the same from point clouds, what a robot with a depth camera
-has) and its variants (`_noisy`, `_28k`, `_seed1001`, `_progress_weight_0.02`, `_960`: presets.py says what each
-changes), `paper` (GPU scale).
+has) and its variants (`_noisy`, `_28k`, `_seed1001`, `_progress_weight_0.02`, `_960`, `_per_task`: presets.py
+says what each changes), `paper` (GPU scale). A preset's `per_task` gives one task its own demonstrations, noise
+or steps, the same for every method of that task.
 
 Modules: presets.py (what each preset trains and how each method is called), steps.py (dataset, train,
 validate, evaluate, one step each), report.py (tables and plots), extrapolate.py, run.py (the whole run).

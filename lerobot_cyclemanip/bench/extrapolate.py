@@ -43,7 +43,8 @@ def run_extrapolation(tasks: list[str], methods: list[str], out: Path, preset: P
         for method in methods:
             if not preset.runs(task, method):
                 continue
-            ckpt = out / "train" / task / method / "checkpoints" / f"{preset.steps:06d}" / "pretrained_model"
+            steps = preset.for_task(task).steps
+            ckpt = out / "train" / task / method / "checkpoints" / f"{steps:06d}" / "pretrained_model"
             record = out / "eval" / task / method / "execution.json"
             coeff = (json.loads(record.read_text())["temporal_ensemble_coeff"] if record.exists()
                      else trained_ensemble_coeff(ckpt))
@@ -57,7 +58,7 @@ def run_extrapolation(tasks: list[str], methods: list[str], out: Path, preset: P
     (folder / "results.json").write_text(json.dumps(rows, indent=2))
     ns = list(range(lo, hi + 1))
     lines = [f"# Commanded counts beyond the trained range: N = {lo}..{hi}", "",
-             f"Policies trained on N = 1..8 ({preset.steps} steps), evaluated at N = {lo}..{hi} on "
+             f"Policies trained on N = 1..8 ({preset.describe('steps', tasks)} steps), evaluated at N = {lo}..{hi} on "
              f"{preset.extrapolate_episodes} episodes per task and method (seeds 1000.., N = {lo} + seed mod "
              f"{hi - lo + 1}); episode limits grow with N (1.5 x the expert's plan). Suc % / Cyc per N.", "",
              "| task | method | " + " | ".join(f"N = {n}" for n in ns) + " | all |", "|---|---|" + "---|" * (len(ns) + 1)]

@@ -17,6 +17,9 @@ COST_RANK = {"diffusion": 7, "act": 6, "cyclemanip_diffusion": 5, "act_cyclemani
 # `--tasks all`: the eight tasks in the order of the paper's Table 1 (its columns)
 ALL_TASKS = ("block_hammering", "bottle_shaking", "roller_rolling", "carrot_cutting", "dual_knife_chopping",
              "egg_beating", "chemical_mixing", "morse_tapping")
+# What a preset's per_task may change for one task: its data (how many demonstrations, how much noise) and its
+# training steps, the same for every method of that task.
+PER_TASK_FIELDS = ("demos", "steps", "noise", "noise_fraction")
 USES_LANGUAGE = {"cyclemanip": True, "cyclemanip_no_progress": True, "cyclemanip_no_history": True,
                  "cyclemanip_diffusion": True, "diffusion": False, "act": False, "act_cyclemanip": True}
 
@@ -58,6 +61,27 @@ class Preset:
     validation_episodes: int = 16
     validation_seed: int = 3000
     extrapolate_episodes: int = 24  # per task and method with --extrapolate (seeds 1000.., N evenly)
+    # One task's own data plan or budget, e.g. {"block_hammering": {"demos": 960, "steps": 28000}}: every method
+    # of that task gets it (the comparison stays fair within each task); only the fields in PER_TASK_FIELDS.
+    per_task: dict[str, dict] = field(default_factory=dict)
+
+    def __post_init__(self):
+        for task, changes in self.per_task.items():
+            bad = set(changes) - set(PER_TASK_FIELDS)
+            if bad:
+                raise ValueError(f"preset per_task[{task!r}] sets {sorted(bad)}; a task may only change "
+                                 f"{', '.join(PER_TASK_FIELDS)} (every other setting is the run's)")
+
+    def for_task(self, task: str) -> Preset:
+        """This preset as one task sees it: its per_task changes applied (the same preset where there are none)."""
+        changes = self.per_task.get(task)
+        return replace(self, per_task={}, **changes) if changes else self
+
+    def describe(self, key: str, tasks: list[str]) -> str:
+        """A per-task setting in a sentence: "14000", or "14000 (block_hammering: 28000)" where a task has its own."""
+        own = [f"{t}: {getattr(self.for_task(t), key)}" for t in tasks
+               if getattr(self.for_task(t), key) != getattr(self, key)]
+        return f"{getattr(self, key)}" + (f" ({', '.join(own)})" if own else "")
 
     @property
     def obs_type(self) -> str:
@@ -124,6 +148,7 @@ PRESETS = {
                     state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                     # one task per method: two trainings, and still the paper's two-task layout with a gap each
                     method_tasks={"cyclemanip_diffusion": ["bottle_shaking"], "act": ["block_hammering"]},
+                    per_task={"block_hammering": {"steps": 6}},  # a task's own budget, as cpu_cloud_per_task's
                     ensemble_candidates=[0.01, -1.0], validation_episodes=2, extrapolate_episodes=2,
                     cyclemanip=["--policy.preset=cpu_state", "--policy.fusion_dim=32", "--policy.regression_hidden=32",
                                 "--policy.history_d_model=16", "--policy.history_ff=32", "--policy.down_dims=[32,64]",
@@ -167,8 +192,17 @@ PRESETS = {
     # (0.31-0.49 s and 0.67-1.15 s without; benchmarks/loader_bench.py); the machine's speed varies from day to
     # day, and halves whenever a job in another session shares it (the kernel gives each session's autogroup an
     # equal CPU share; docs/results_cpu_28k.md).
+    # Noise per task (issue 26): at sigma 0.02 the noisy experts of four tasks almost never make eight counted
+    # cycles (16 seeds per N, state only, scratch script of 2026-12-24: N = 8 kept carrot cutting 1 of 12,
+    # dual-knife chopping 0 of 8, egg beating 0 of 8, chemical mixing 0 of 8 and 0 of 8 at N = 1 too; a cut or a
+    # stroke pushed off its path by the noise misses its contact, a drop misses the flask), so generation gave up
+    # (30 failed seeds in a row). Each gets the largest of 0.01 / 0.005 that keeps at least a third of its N = 8
+    # attempts: at 0.01 egg beating 11 of 16, dual-knife chopping 6 of 16, chemical mixing 7 of 16 (6-7 at
+    # N = 1 and 5); carrot cutting 3 of 16 at 0.01, 11 of 16 at 0.005. The other four keep 0.02.
     "cpu": Preset(demos=480, steps=CPU_STEPS, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=3500,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
+                  per_task={"carrot_cutting": {"noise": 0.005}, "dual_knife_chopping": {"noise": 0.01},
+                            "egg_beating": {"noise": 0.01}, "chemical_mixing": {"noise": 0.01}},
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
                   ensemble_candidates=[0.01, -1.0], validation_episodes=16,
                   cyclemanip=["--policy.preset=cpu_state", f"--policy.scheduler_horizon_steps={2 * CPU_STEPS}",
@@ -253,6 +287,12 @@ PRESETS["cpu_cloud_960_seed1001"] = replace(PRESETS["cpu_cloud_960"], train_seed
 # (docs/results.md). Its other methods (no progress head, the short window) train the same 28,000 steps from scratch.
 PRESETS["cpu_cloud_960_28k"] = replace(PRESETS["cpu_cloud_960"], steps=2 * CPU_STEPS)
 PRESETS["cpu_cloud_960_28k_seed1001"] = replace(PRESETS["cpu_cloud_960_28k"], train_seed=1001)  # ... its second seed
+# Issue 27's whole comparison at the recipe that met the goal on each task: bottle shaking's 480 demonstrations and
+# 14,000 steps (87.5%, Cyc 0.04), block hammering's 960 and 28,000 (87.5% and 85.4%, Cyc 0.13): every method of a
+# task the same data and steps, in one run, for the 3-hour line (the datasets, six trainings two at a time and
+# their validations and evaluations).
+PRESETS["cpu_cloud_per_task"] = replace(PRESETS["cpu_cloud"], per_task={"block_hammering": {"demos": 960,
+                                                                                             "steps": 2 * CPU_STEPS}})
 
 
 def method_flags(method: str, preset: Preset) -> list[str]:

@@ -122,23 +122,32 @@ def paper_table(rows: list[dict], tasks: list[str], methods: list[str]) -> list[
     return lines
 
 
-def run_cost(out: Path, this_run_s: float | None = None) -> dict:
-    """What the bench folder's work cost, from its timeline (steps.TIMELINE): wall seconds of the finished
-    `cyclemanip bench` invocations (and of this one, `this_run_s`, still running), and the summed wall seconds
-    of each kind of step (datasets, train, validation, eval, eval_as_trained, extrapolate). Parallel steps
-    overlap, so the kinds add up to more than the wall time."""
-    from lerobot_cyclemanip.bench.steps import TIMELINE
+def run_cost(out: Path, invocation=None) -> dict:
+    """What the bench folder's work cost: the wall seconds of every `cyclemanip bench` invocation of the folder
+    (steps.Invocation's files, a cut-off one up to its last beat; `invocation`, the one still running, up to now;
+    and the timeline's "run" entries of invocations from before those files), and from its timeline
+    (steps.TIMELINE) the summed wall seconds of each kind of step (datasets, train, validation, eval,
+    eval_as_trained, extrapolate). Parallel steps overlap, so the kinds add up to more than the wall time."""
+    from lerobot_cyclemanip.bench.steps import INVOCATIONS, TIMELINE
 
     path = out / TIMELINE
     entries = [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.exists() else []
-    runs = [e["seconds"] for e in entries if e["step"] == "run"] + ([this_run_s] if this_run_s is not None else [])
+    runs, cut = [], 0
+    for f in sorted((out / INVOCATIONS).glob("*.json")):
+        beat = json.loads(f.read_text())
+        current = invocation is not None and f == invocation.path
+        runs.append({"start": beat["start"], "seconds": invocation.seconds() if current else beat["seconds"]})
+        cut += not (current or beat["finished"])
+    known = {r["start"] for r in runs}
+    runs += [e for e in entries if e["step"] == "run" and e["start"] not in known]  # older folders
     steps: dict[str, float] = {}
     for e in entries:
         if e["step"] != "run":
             kind = e["step"].split("/", 1)[0]
             steps[kind] = steps.get(kind, 0.0) + e["seconds"]
-    return {"wall_s": sum(runs), "invocations": len(runs), "step_s": steps,
-            "first_start": min(e["start"] for e in entries) if entries else None}
+    starts = [r["start"] for r in runs] + [e["start"] for e in entries]
+    return {"wall_s": sum(r["seconds"] for r in runs), "invocations": len(runs), "cut_off": cut, "step_s": steps,
+            "first_start": min(starts) if starts else None}
 
 
 def _cost_lines(cost: dict) -> list[str]:
@@ -146,19 +155,30 @@ def _cost_lines(cost: dict) -> list[str]:
         return []
     hours = lambda s: f"{int(s // 3600)} h {int(s % 3600 // 60):02d} min"  # noqa: E731
     kinds = ", ".join(f"{kind} {seconds / 60:.0f} min" for kind, seconds in cost["step_s"].items())
+    from lerobot_cyclemanip.bench.steps import HEARTBEAT_S
+
+    cut = (f", {cost['cut_off']} of them cut off before the end (counted up to their last beat, within "
+           f"{HEARTBEAT_S:g} s; a training cut off resumes from its last checkpoint, so the steps it redid are in this time)"
+           if cost.get("cut_off") else "")
     return ["", f"What this folder's run cost: **{hours(cost['wall_s'])}** of wall time over {cost['invocations']} "
-            f"`cyclemanip bench` invocation(s) from {cost['first_start']} (an invocation cut off before its report "
-            f"is not counted: its steps are); the steps' own wall times, summed per kind (steps run side by side "
-            f"overlap): {kinds}. Per step: timeline.jsonl."]
+            f"`cyclemanip bench` invocation(s) from {cost['first_start']}{cut}; the steps' own wall times, summed "
+            f"per kind (steps run side by side overlap): {kinds}. Per step: timeline.jsonl; per invocation: "
+            f"invocations/."]
+
+
+def _share(preset: Preset, tasks: list[str]) -> str:
+    own = preset.describe("noise_fraction", tasks)
+    return own if "(" in own else f"{preset.noise_fraction:.0%}"
 
 
 def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: str, preset: Preset,
-                  efficiency: dict, this_run_s: float | None = None) -> list[dict]:
+                  efficiency: dict, invocation=None) -> list[dict]:
     rows = []
     for task in tasks:
         for method in methods:
             if not preset.runs(task, method):
                 continue
+            own = preset.for_task(task)  # the task's own data and steps (per_task)
             ev = out / "eval" / task / method
             m = json.loads((ev / "cycle_metrics.json").read_text())
             execution = ev / "execution.json"
@@ -166,8 +186,8 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
             rows.append({"task": task, "method": method, "success_rate": m["overall"]["success_rate"],
                          "cycle_deviation": m["overall"]["cycle_deviation"],
                          "exact_count_rate": m["overall"]["exact_count_rate"], "episodes": m["overall"]["episodes"],
-                         "seeds": [min(m["seeds"]), max(m["seeds"])], "training_steps": preset.steps,
-                         "demonstrations": preset.demos, "uses_instruction": USES_LANGUAGE[method],
+                         "seeds": [min(m["seeds"]), max(m["seeds"])], "training_steps": own.steps,
+                         "demonstrations": own.demos, "uses_instruction": USES_LANGUAGE[method],
                          "per_n": m["per_n"], "failures": m["failures"], "outcomes": outcome_counts(ev),
                          "preset": preset_name, "obs": _obs_description(method, preset),
                          "head": _head(method, preset),
@@ -176,15 +196,17 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
                          "validation": json.loads(choice.read_text()) if choice.exists() else None})
             rows[-1]["as_trained"] = _as_trained(out, task, method, rows[-1])
     (out / "results.json").write_text(json.dumps(rows, indent=2))
-    data = (f"{preset.demos} demonstrations per task (N = 1..8 evenly"
-            + (f"; {preset.noise_fraction:.0%} of them noise-injected, sigma {preset.noise} rad" if preset.noise else "")
+    noise = {own.noise for own in map(preset.for_task, tasks)}
+    data = (f"{preset.describe('demos', tasks)} demonstrations per task (N = 1..8 evenly"
+            + (f"; {_share(preset, tasks)} of them noise-injected, sigma {preset.describe('noise', tasks)} rad"
+               if noise != {0.0} else "")
             + ("; state only: no rendering, the policies see the simulator's object state" if preset.state_only
                else "; cloud only: the policies see the head camera's point cloud, no object state"
                if preset.cloud_only else "")
             + ("; the depth is a real camera's (noise, missing pixels, calibration error) in the datasets and "
                "the evaluations" if preset.depth_noise else "") + ")")
     lines = [f"# cyclemanip bench, preset `{preset_name}`", "",
-             f"{data}, {preset.steps} training steps at batch "
+             f"{data}, {preset.describe('steps', tasks)} training steps at batch "
              f"{preset.batch_size} for every method, {preset.eval_episodes} evaluation episodes per task and method "
              "(seeds 1000.., N = 1 + seed mod 8). Suc = episodes with exactly N cycles and the end condition met; "
              "Cyc = mean |counted - N|. Settings: settings.json.", "",
@@ -220,7 +242,7 @@ def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: 
     for r in rows:
         lines += [f"| {r['task']} | {r['method']} | {label} | {e['success_rate']:.1f} | {e['cycle_deviation']:.2f} | "
                   + " | ".join(str(e["outcomes"][k]) for k in OUTCOMES) + " |" for label, e in _executions(r)]
-    cost = run_cost(out, this_run_s)
+    cost = run_cost(out, invocation)
     lines += _cost_lines(cost)
     (out / "results.md").write_text("\n".join(lines) + "\n")
     (out / "cost.json").write_text(json.dumps(cost, indent=2))

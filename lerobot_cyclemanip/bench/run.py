@@ -15,6 +15,7 @@ from lerobot_cyclemanip.bench.extrapolate import EXTRAPOLATE_DIR, run_extrapolat
 from lerobot_cyclemanip.bench.presets import COST_RANK, EVAL_ONLY, METHODS, PRESETS, Preset, method_flags
 from lerobot_cyclemanip.bench.report import logged_params, plot, training_curve, write_results
 from lerobot_cyclemanip.bench.steps import (
+    Invocation,
     choose_ensemble_coeff,
     datasets_for,
     evaluate,
@@ -77,7 +78,6 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
             raise SystemExit(f"error: --extrapolate {extrapolate}: " + "; ".join(refused)
                              + " (nothing was run; leave that task out)")
     preset = PRESETS[preset_name]
-    started = time.time()
     out.mkdir(parents=True, exist_ok=True)
     settings = {"preset": preset_name, "device": device, "tasks": tasks, "methods": methods, "settings": asdict(preset),
                 "flags": {m: method_flags(m, preset) for m in methods},
@@ -97,6 +97,8 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
             raise SystemExit(f"error: {out} holds a bench with other settings (preset {old['preset']!r}); "
                              "use a new --out folder (nothing was changed)")
     previous.write_text(json.dumps(settings, indent=2))
+    invocation = Invocation(out)  # from here on, this invocation's time counts even if it is cut off
+    started = invocation.started
     roots = datasets_for(tasks, out, preset)
     jobs = [(task, m) for task in tasks for m in methods if preset.runs(task, m)]
     for task in tasks:
@@ -112,13 +114,15 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
         return ckpt
 
     # Threads only wait on lerobot-train / cyclemanip eval subprocesses; `parallel` of them run at once, the
-    # longest first (so that the last one to finish is a short one), over every task's jobs together.
-    order = sorted(jobs, key=lambda j: -COST_RANK.get(j[1], 0))
+    # longest first (so that the last one to finish is a short one; a task's own steps count), over every
+    # task's jobs together.
+    order = sorted(jobs, key=lambda j: -COST_RANK.get(j[1], 0) * preset.for_task(j[0]).steps)
     with ThreadPoolExecutor(max_workers=max(1, preset.parallel)) as pool:
         ckpts = dict(zip(order, pool.map(train_and_evaluate, order), strict=True))
     efficiency = measure_efficiency(out, jobs, ckpts, roots)
-    rows = write_results(out, tasks, methods, preset_name, preset, efficiency, this_run_s=time.time() - started)
+    rows = write_results(out, tasks, methods, preset_name, preset, efficiency, invocation=invocation)
     plot(out, tasks, methods, rows)
+    invocation.finish()
     record_time(out, "run", started)
     print((out / "results.md").read_text())
     print(f"[bench] results in {out}/results.md, results.json, efficiency.md and plots/")

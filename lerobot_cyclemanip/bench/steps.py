@@ -32,6 +32,45 @@ def record_time(root: Path, step: str, started: float, code: int = 0) -> None:
         f.write(json.dumps(entry) + "\n")
 
 
+INVOCATIONS = "invocations"  # in the bench folder: one file per `cyclemanip bench` invocation, its wall time so far
+HEARTBEAT_S = 10.0
+
+
+class Invocation:
+    """The wall time of one `cyclemanip bench` invocation, kept on disk while it runs (invocations/<start>.json,
+    rewritten every HEARTBEAT_S seconds), so that a run cut off (a session's end, a killed shell) still adds
+    its time, up to its last beat, to the folder's cost: the timeline's "run" entry is written only at the end."""
+
+    def __init__(self, root: Path):
+        self.started = time.time()
+        (root / INVOCATIONS).mkdir(parents=True, exist_ok=True)
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(self.started))
+        self.path = root / INVOCATIONS / f"{stamp}-{os.getpid()}.json"
+        self._stop = threading.Event()
+        self._write(finished=False)
+        self._thread = threading.Thread(target=self._beat, daemon=True)
+        self._thread.start()
+
+    def _write(self, finished: bool) -> None:
+        entry = {"start": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(self.started)),
+                 "seconds": round(time.time() - self.started, 1), "finished": finished}
+        tmp = self.path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(entry))
+        tmp.replace(self.path)  # a kill mid-write leaves the previous beat, never half a file
+
+    def _beat(self) -> None:
+        while not self._stop.wait(HEARTBEAT_S):
+            self._write(finished=False)
+
+    def seconds(self) -> float:
+        return time.time() - self.started
+
+    def finish(self) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._write(finished=True)
+
+
 def _record(log: Path, started: float, code: int) -> None:
     # every step logs under its bench folder, the one holding settings.json
     root = next((p for p in log.parents if (p / "settings.json").exists()), None)
@@ -57,12 +96,21 @@ def _run(cmd: list[str], log: Path, threads: int | None = None) -> None:
 
 def datasets_for(tasks: list[str], out: Path, preset: Preset) -> dict[str, Path]:
     """Each task's dataset in out/datasets/<task>, generating those not there yet in one `cyclemanip generate`
-    (its start-up, mostly imports, is paid once instead of once per task). A dataset is there once complete:
+    per data plan (its start-up, mostly imports, is paid once instead of once per task; a task with its own
+    demonstrations or noise in the preset's per_task gets its own). A dataset is there once complete:
     generate writes to <task>.partial/ and renames it at the end."""
     roots = {task: out / "datasets" / task for task in tasks}
     missing = [task for task in tasks if not (roots[task] / "meta" / "info.json").exists()]
-    if not missing:
-        return roots
+    groups: dict[tuple, list[str]] = {}
+    for task in missing:
+        p = preset.for_task(task)
+        groups.setdefault((p.demos, p.noise, p.noise_fraction), []).append(task)
+    for group in groups.values():
+        _generate(group, out, preset.for_task(group[0]), roots)
+    return roots
+
+
+def _generate(missing: list[str], out: Path, preset: Preset, roots: dict[str, Path]) -> None:
     for task in missing:
         print(f"[bench] generating {preset.demos} demonstrations of {task}", flush=True)
     # one task: datasets/<task>.log as before; several: datasets/generate.log (one timeline entry for them)
@@ -82,7 +130,6 @@ def datasets_for(tasks: list[str], out: Path, preset: Preset) -> dict[str, Path]
     if preset.noise > 0:
         cmd += ["--noise", str(preset.noise), "--noise-fraction", str(preset.noise_fraction)]
     _run(cmd, out / "datasets" / f"{'generate' if several else missing[0]}.log")
-    return roots
 
 
 # lerobot-train in this process, then its own peak RSS (so each method's memory is its own). Every method's
@@ -100,6 +147,7 @@ _TRAIN_WRAPPER = (
 
 
 def train(task: str, method: str, root: Path, out: Path, preset: Preset, device: str = "cpu") -> Path:
+    preset = preset.for_task(task)  # a task's own steps (per_task)
     run_dir = out / "train" / task / method
     final = run_dir / "checkpoints" / f"{preset.steps:06d}" / "pretrained_model"
     if final.exists():
