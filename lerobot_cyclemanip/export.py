@@ -25,7 +25,9 @@ def bench_checkpoint(bench: Path, task: str, method: str) -> Path:
     settings = bench / "settings.json"
     if not settings.exists():
         raise FileNotFoundError(f"{bench}: not a bench folder (no settings.json; `cyclemanip bench --out` makes one)")
-    steps = json.loads(settings.read_text())["settings"]["steps"]
+    preset = json.loads(settings.read_text())["settings"]
+    # a task with its own steps in the preset (per_task) ends at those
+    steps = preset.get("per_task", {}).get(task, {}).get("steps", preset["steps"])
     final = bench / "train" / task / method / "checkpoints" / f"{steps:06d}" / "pretrained_model"
     if not final.exists():
         trained = sorted(p.name for p in (bench / "train" / task).glob("*") if p.is_dir()) if (
@@ -74,4 +76,6 @@ def export_checkpoint(bench: Path, task: str, method: str, out: Path, half: bool
     (out / "config.json").write_text(json.dumps(config, indent=4))
     if half:
         halve_weights(out / WEIGHTS)
+    for f in out.glob("*.safetensors"):  # safetensors writes its files owner-only; a shipped folder is for everyone
+        f.chmod(0o644)
     return out

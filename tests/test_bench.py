@@ -36,19 +36,19 @@ def bench(out, *extra):
 
 def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     out = tmp_path / "bench"
-    # A run cut off as a session's end cuts it (the bench and its children killed) still counts in the folder's
-    # cost: its invocation file keeps its wall time up to its last beat.
+    # A run cut off as a session's end cuts it (the bench and its children killed, here once its datasets are
+    # written) still counts in the folder's cost: its invocation file keeps its wall time up to its last beat.
     cut = subprocess.Popen([str(BIN / "cyclemanip"), *BENCH, "--out", str(out)], stdout=subprocess.DEVNULL,
                            stderr=subprocess.DEVNULL, env=ENV, start_new_session=True)
-    deadline = time.time() + 600
-    while not any(json.loads(f.read_text())["seconds"] > 0 for f in (out / "invocations").glob("*.json")):
-        assert cut.poll() is None and time.time() < deadline, "the bench ended or wrote no beat"
-        time.sleep(0.5)
+    deadline = time.time() + 900
+    while "datasets/generate" not in ((out / "timeline.jsonl").read_text() if (out / "timeline.jsonl").exists() else ""):
+        assert cut.poll() is None and time.time() < deadline, "the bench ended before its datasets were written"
+        time.sleep(0.2)
     os.killpg(cut.pid, signal.SIGKILL)
     cut.wait()
     beat = json.loads(next((out / "invocations").glob("*.json")).read_text())
-    assert beat["seconds"] >= 10 and not beat["finished"]
-    first = bench(out)
+    assert beat["seconds"] > 0 and not beat["finished"]
+    first = bench(out)  # reuses the datasets: a resume
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
     rows = json.loads((out / "results.json").read_text())
     # each method runs on its one task; rows keep the task-then-method order
@@ -206,8 +206,16 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     loaded = CycleManipPolicy.from_pretrained(shipped).state_dict()  # lerobot-eval's loading path
     for key, weight in full.items():
         assert loaded[key].dtype == weight.dtype and (loaded[key] == weight.half().to(weight.dtype)).all(), key
+    assert all((f.stat().st_mode & 0o777) == 0o644 for f in shipped.glob("*.safetensors"))  # readable by all
     kept = export()
     assert kept.returncode != 0 and "--overwrite" in kept.stderr
+    # a task with its own steps (the preset's per_task) exports its own final checkpoint
+    own = subprocess.run([str(BIN / "cyclemanip"), "export", "--bench", str(out), "--task", "block_hammering",
+                          "--method", "act", "--out", str(tmp_path / "shipped" / "block_hammering")],
+                         capture_output=True, text=True)
+    assert own.returncode == 0, own.stderr[-2000:]
+    assert json.loads((tmp_path / "shipped" / "block_hammering" / "config.json").read_text())["pretrained_path"].endswith(
+        "act/checkpoints/000006/pretrained_model")
     assert export("--overwrite").returncode == 0
     missing = subprocess.run([str(BIN / "cyclemanip"), "export", "--bench", str(out), "--task", "roller_rolling",
                               "--out", str(tmp_path / "none")], capture_output=True, text=True)

@@ -193,12 +193,12 @@ PRESETS = {
     # day, and halves whenever a job in another session shares it (the kernel gives each session's autogroup an
     # equal CPU share; docs/results_cpu_28k.md).
     # Noise per task (issue 26): at sigma 0.02 the noisy experts of four tasks almost never make eight counted
-    # cycles (16 seeds per N, state only, scratch script of 2026-12-24: N = 8 kept carrot cutting 1 of 12,
-    # dual-knife chopping 0 of 8, egg beating 0 of 8, chemical mixing 0 of 8 and 0 of 8 at N = 1 too; a cut or a
-    # stroke pushed off its path by the noise misses its contact, a drop misses the flask), so generation gave up
-    # (30 failed seeds in a row). Each gets the largest of 0.01 / 0.005 that keeps at least a third of its N = 8
-    # attempts: at 0.01 egg beating 11 of 16, dual-knife chopping 6 of 16, chemical mixing 7 of 16 (6-7 at
-    # N = 1 and 5); carrot cutting 3 of 16 at 0.01, 11 of 16 at 0.005. The other four keep 0.02.
+    # cycles (docs/noisy_experts.md, 16 seeds per cell: N = 8 kept carrot cutting 1, dual-knife chopping 2, egg
+    # beating 0, chemical mixing 0, and chemical mixing 0 at N = 1 too; a cut or a stroke pushed off its path
+    # misses its contact, a drop misses the flask), so generation gave up (30 failed seeds in a row). Each gets
+    # the largest of 0.01 / 0.005 that keeps at least a third of its N = 8 attempts: at 0.01 egg beating 11 of
+    # 16, dual-knife chopping 6, chemical mixing 7 (6-7 at N = 1 and 5 too); carrot cutting 3 at 0.01, 11 at
+    # 0.005. The other four keep 0.02 (3-11 of 16 at N = 8).
     "cpu": Preset(demos=480, steps=CPU_STEPS, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=3500,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
                   per_task={"carrot_cutting": {"noise": 0.005}, "dual_knife_chopping": {"noise": 0.01},

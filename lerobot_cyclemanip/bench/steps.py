@@ -28,6 +28,8 @@ def record_time(root: Path, step: str, started: float, code: int = 0) -> None:
     `cyclemanip bench` invocation) to the bench folder's timeline, so that a run's cost adds up over resumes."""
     entry = {"step": step, "start": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(started)),
              "seconds": round(time.time() - started, 1), "exit": code}
+    if Invocation.active is not None and step != "run":  # a beat first: a kill right after the step loses nothing
+        Invocation.active.beat()
     with _TIMELINE_LOCK, (root / TIMELINE).open("a") as f:
         f.write(json.dumps(entry) + "\n")
 
@@ -39,7 +41,10 @@ HEARTBEAT_S = 10.0
 class Invocation:
     """The wall time of one `cyclemanip bench` invocation, kept on disk while it runs (invocations/<start>.json,
     rewritten every HEARTBEAT_S seconds), so that a run cut off (a session's end, a killed shell) still adds
-    its time, up to its last beat, to the folder's cost: the timeline's "run" entry is written only at the end."""
+    its time, up to its last beat, to the folder's cost: the timeline's "run" entry is written only at the end.
+    Every finished step beats too (record_time)."""
+
+    active: Invocation | None = None  # the one running in this process
 
     def __init__(self, root: Path):
         self.started = time.time()
@@ -47,20 +52,26 @@ class Invocation:
         stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(self.started))
         self.path = root / INVOCATIONS / f"{stamp}-{os.getpid()}.json"
         self._stop = threading.Event()
+        self._lock = threading.Lock()  # the beat thread and the steps' threads write the same file
         self._write(finished=False)
         self._thread = threading.Thread(target=self._beat, daemon=True)
         self._thread.start()
+        Invocation.active = self
+
+    def beat(self) -> None:
+        self._write(finished=False)
 
     def _write(self, finished: bool) -> None:
         entry = {"start": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(self.started)),
                  "seconds": round(time.time() - self.started, 1), "finished": finished}
-        tmp = self.path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(entry))
-        tmp.replace(self.path)  # a kill mid-write leaves the previous beat, never half a file
+        with self._lock:
+            tmp = self.path.with_suffix(".tmp")
+            tmp.write_text(json.dumps(entry))
+            tmp.replace(self.path)  # a kill mid-write leaves the previous beat, never half a file
 
     def _beat(self) -> None:
         while not self._stop.wait(HEARTBEAT_S):
-            self._write(finished=False)
+            self.beat()
 
     def seconds(self) -> float:
         return time.time() - self.started
@@ -69,6 +80,7 @@ class Invocation:
         self._stop.set()
         self._thread.join()
         self._write(finished=True)
+        Invocation.active = None
 
 
 def _record(log: Path, started: float, code: int) -> None:
