@@ -37,8 +37,21 @@ def _tasks() -> dict:
     return TASKS
 
 
-def _command_line() -> str:
-    return "cyclemanip " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+def _command_line(**values: str) -> str:
+    """This command as typed; with `values` ({"--task": ...}) those flags' values replaced (or added): one dataset
+    of a `generate --task a,b` run is reproduced by the same command for its task, root and repo id alone."""
+    argv, i = list(sys.argv[1:]), 0
+    while i < len(argv):
+        flag = argv[i].split("=", 1)[0]
+        if flag in values:
+            if "=" in argv[i]:
+                argv[i] = f"{flag}={values.pop(flag)}"
+            elif i + 1 < len(argv):
+                argv[i + 1] = values.pop(flag)
+                i += 1
+        i += 1
+    argv += [a for flag, v in values.items() for a in (flag, v)]
+    return "cyclemanip " + " ".join(shlex.quote(a) for a in argv)
 
 
 def _generate(args) -> int:
@@ -91,8 +104,9 @@ def _generate(args) -> int:
             except ValueError as err:
                 raise SystemExit(f"error: {err}") from None
             try:
-                generate(plan, root, workers=args.workers, overwrite=args.overwrite, command=_command_line(),
-                         pool=pool)
+                command = (_command_line(**{"--task": task, "--root": str(root), "--repo-id": repo_id}) if several
+                           else _command_line())
+                generate(plan, root, workers=args.workers, overwrite=args.overwrite, command=command, pool=pool)
             except (FileExistsError, RuntimeError) as err:
                 raise SystemExit(f"error: {err}") from None
             _print_stats(root)

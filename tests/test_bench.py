@@ -69,6 +69,10 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     # the datasets: state only (no video, no cloud), half of the episodes noise-injected
     gen = json.loads((out / "datasets" / "block_hammering" / "meta" / "cyclemanip.json").read_text())
     assert gen["state_only"] and sum(e["noisy"] for e in gen["episodes"]) == 4
+    # made by one generate for both tasks, each card's command makes that dataset alone
+    assert "--task block_hammering " in gen["command"] and "bottle_shaking" not in gen["command"]
+    assert f"--root {out / 'datasets' / 'block_hammering'}" in gen["command"]
+    assert "--repo-id local/bench_block_hammering" in gen["command"]
     info = json.loads((out / "datasets" / "block_hammering" / "meta" / "info.json").read_text())
     assert "observation.environment_state" in info["features"] and "observation.point_cloud" not in info["features"]
     cfg = json.loads((out / "train" / "bottle_shaking" / "cyclemanip_diffusion" / "checkpoints" / "000004" /
