@@ -7,6 +7,7 @@ validation, resume and the other methods on two tasks)."""
 import hashlib
 import json
 import os
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -44,14 +45,16 @@ def test_every_task_trains_and_evaluates_from_its_object_state(tmp_path):
         assert config["input_features"]["observation.environment_state"]["shape"] == [width]
         report = json.loads((out / "eval" / r["task"] / "cyclemanip" / "cycle_reports.jsonl").read_text())
         assert report["task"] == r["task"] and report["seed"] == 1000
-    # the eight datasets came from one `cyclemanip generate` sharing its workers; each is what that task's own
-    # generate writes, file for file
+    # the eight datasets came from one `cyclemanip generate` sharing its workers; each records the command that
+    # makes it alone, and that command (into another root) writes it again, file for file
     alone = tmp_path / "alone"
-    flags = json.loads((out / "datasets" / "morse_tapping" / "meta" / "cyclemanip.json").read_text())["command"]
-    assert "--task " + ",".join(ALL_TASKS) in flags
-    one = subprocess.run([str(BIN / "cyclemanip"), "generate", "--task", "morse_tapping", "--episodes", "2",
-                          "--cycles", "1-8", "--root", str(alone), "--repo-id", "local/bench_morse_tapping",
-                          "--state-only"], capture_output=True, text=True, env=dict(os.environ, MUJOCO_GL="egl"))
+    command = json.loads((out / "datasets" / "morse_tapping" / "meta" / "cyclemanip.json").read_text())["command"]
+    argv = shlex.split(command)
+    assert argv[argv.index("--task") + 1] == "morse_tapping" and argv[argv.index("--root") + 1] == str(
+        out / "datasets" / "morse_tapping")
+    argv[argv.index("--root") + 1] = str(alone)
+    one = subprocess.run([str(BIN / argv[0]), *argv[1:]], capture_output=True, text=True,
+                         env=dict(os.environ, MUJOCO_GL="egl"))
     assert one.returncode == 0, one.stderr[-3000:]
 
     def digests(root):
