@@ -39,19 +39,10 @@ def _tasks() -> dict:
 
 def _command_line(**values: str) -> str:
     """This command as typed; with `values` ({"--task": ...}) those flags' values replaced (or added): one dataset
-    of a `generate --task a,b` run is reproduced by the same command for its task, root and repo id alone."""
-    argv, i = list(sys.argv[1:]), 0
-    while i < len(argv):
-        flag = argv[i].split("=", 1)[0]
-        if flag in values:
-            if "=" in argv[i]:
-                argv[i] = f"{flag}={values.pop(flag)}"
-            elif i + 1 < len(argv):
-                argv[i + 1] = values.pop(flag)
-                i += 1
-        i += 1
-    argv += [a for flag, v in values.items() for a in (flag, v)]
-    return "cyclemanip " + " ".join(shlex.quote(a) for a in argv)
+    of a `generate --task a,b` run is made by the same command for its task, root and repo id alone."""
+    from lerobot_cyclemanip.generate import with_flags
+
+    return "cyclemanip " + " ".join(shlex.quote(a) for a in with_flags(sys.argv[1:], values))
 
 
 def _generate(args) -> int:

@@ -139,6 +139,28 @@ class GenerationPlan:
         return d
 
 
+def with_flags(argv: list[str], values: dict[str, str], drop: tuple[str, ...] = ()) -> list[str]:
+    """A generate command line (argv) with the flags of `values` set to those values (added where missing) and
+    the flags in `drop` removed; both `--flag value` and `--flag=value` are understood. A dataset's record keeps
+    the command that makes it alone: one of a `--task a,b` run (cli.py), or a merge of shards (merge.py)."""
+    out, k = [], 0
+    values = dict(values)
+    while k < len(argv):
+        name, eq, _ = argv[k].partition("=")
+        step = 1 if eq else 2
+        if name in drop:
+            k += step
+            continue
+        if name in values:
+            value = values.pop(name)
+            out += [f"{name}={value}"] if eq else [name, value]
+            k += step
+            continue
+        out.append(argv[k])
+        k += 1
+    return out + [a for name, value in values.items() for a in (name, value)]
+
+
 def parse_cycles(text: str) -> tuple[int, int]:
     """'1-8' -> (1, 8); '3' -> (3, 3)."""
     try:

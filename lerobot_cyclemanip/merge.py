@@ -79,24 +79,10 @@ def unsharded_command(command: str | None, task: str, root: Path, repo_id: str) 
     the merge's --root and --repo-id (and --task all narrowed to the one task)."""
     if not command:
         return command
-    argv = shlex.split(command)
-    values = {"--task": task, "--root": str(root), "--repo-id": repo_id}
-    out, seen, k = [], set(), 0
-    while k < len(argv):
-        name, eq, _ = argv[k].partition("=")
-        step = 1 if eq else 2
-        if name == "--shard":
-            k += step
-            continue
-        if name in values:
-            seen.add(name)
-            out += [f"{name}={values[name]}"] if eq else [name, values[name]]
-            k += step
-            continue
-        out.append(argv[k])
-        k += 1
-    if "--root" not in seen:
-        out += ["--root", str(root)]
+    from lerobot_cyclemanip.generate import with_flags
+
+    out = with_flags(shlex.split(command), {"--task": task, "--root": str(root), "--repo-id": repo_id},
+                     drop=("--shard",))
     return " ".join(shlex.quote(a) for a in out)
 
 
