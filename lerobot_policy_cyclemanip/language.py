@@ -33,13 +33,27 @@ _MODELS: dict[tuple[str, str], tuple] = {}
 _CACHE: dict[tuple[str, str, str], torch.Tensor] = {}
 
 
+# The count phrase the instructions use ("three times", "5 times", "1 time", "once"): an instruction may state
+# other numbers first ("add three drops ..., then shake the flask twice", "pick up the two knives and chop five
+# times"), and the first number of those is not the count.
+_NUMBER = r"\d+|" + "|".join(w for w in WORD_NUMBERS if w not in ("zero", "once", "twice", "thrice"))
+_COUNT_PHRASE = re.compile(rf"\b(?:({_NUMBER})\s+times?|(once|twice|thrice))\b")
+
+
+def _number(token: str) -> int:
+    return int(token) if token.isdigit() else WORD_NUMBERS[token]
+
+
 def instruction_count(text: str) -> int | None:
-    """The commanded count stated in an instruction, in digits or words; None if it states none."""
-    for token in re.findall(r"[a-z]+|\d+", text.lower()):
-        if token.isdigit():
-            return int(token)
-        if token in WORD_NUMBERS and token != "zero":
-            return WORD_NUMBERS[token]
+    """The commanded count stated in an instruction: the number of its count phrase ("N times", "once", ...),
+    else its first number (digits or words); None if it states none."""
+    lowered = text.lower()
+    match = _COUNT_PHRASE.search(lowered)
+    if match is not None:
+        return _number(match.group(1) or match.group(2))
+    for token in re.findall(r"[a-z]+|\d+", lowered):
+        if token.isdigit() or (token in WORD_NUMBERS and token != "zero"):
+            return _number(token)
     return None
 
 

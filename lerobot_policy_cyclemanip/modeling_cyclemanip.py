@@ -308,7 +308,19 @@ class CycleManipPolicy(PreTrainedPolicy):
             m.action_std.copy_(torch.as_tensor(std))
 
     def get_optim_params(self):
-        return [p for p in self.parameters() if p.requires_grad]
+        """Trainable parameters in two groups: the instruction's projection without weight decay, the rest with it.
+
+        The projection sees one input per count (eight, nearly parallel: cosine 0.6-0.9) and its gradient stays
+        small until the policy has learned the motion. Adam's weight decay is an L2 term in the gradient that
+        Adam rescales to a full-size step, so it drove the projection to zero within 3,500 steps on carrot
+        cutting, dual-knife chopping and egg beating (weights 1e-6, then 1e-38: dead ReLUs that never recover),
+        and those policies made the same number of cuts for every commanded count."""
+        language = {id(p) for p in self.model.language_proj.parameters()} if self.model.language_proj else set()
+        trainable = [p for p in self.parameters() if p.requires_grad]
+        groups = [{"params": [p for p in trainable if id(p) not in language]}]
+        if language:
+            groups.append({"params": [p for p in trainable if id(p) in language], "weight_decay": 0.0})
+        return groups
 
     def _net(self) -> CycleManipModel:
         """The weights that act: the moving average once in eval mode (lerobot-eval, rollouts), else the model."""

@@ -1,5 +1,6 @@
 """The registered gymnasium envs, driven through gym.make as a user would."""
 
+import itertools
 import re
 
 import gymnasium as gym
@@ -8,7 +9,7 @@ import pytest
 from conftest import make
 
 import gym_cyclemanip
-from gym_cyclemanip.instructions import NUMBER_WORDS
+from gym_cyclemanip.instructions import NUMBER_WORDS, count_phrase
 from gym_cyclemanip.tasks import TASKS
 from gym_cyclemanip.workcell import home_joint_vector
 
@@ -52,6 +53,20 @@ def test_same_seed_same_episode(task):
     np.testing.assert_array_equal(oa["agent_pos"], ob["agent_pos"])
     oc, _ = a.reset(seed=12)
     assert not np.array_equal(oc["point_cloud"], ob["point_cloud"])
+
+
+def test_the_policy_reads_the_commanded_count_from_every_instruction():
+    """Every instruction a task can produce (each template, N = 1..8, words and digits, either arm) gives the
+    policy's count reader the commanded count, also where the text states other numbers first ("add three
+    drops ... then shake twice", "pick up the two knives and chop five times")."""
+    from lerobot_policy_cyclemanip.language import instruction_count
+
+    for name, task in TASKS.items():
+        counts = [task.fixed_cycles] if task.fixed_cycles else range(1, 9)
+        for template in task.templates:
+            for n, use_words, arm in itertools.product(counts, (True, False), ("left", "right")):
+                text = template.format(count=count_phrase(n, use_words), arm=arm)
+                assert instruction_count(text) == n, (name, text)
 
 
 @pytest.mark.parametrize("task", TASK_NAMES)

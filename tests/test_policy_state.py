@@ -118,7 +118,12 @@ def test_ema_follows_training_and_is_what_acts(dataset):
     ds, policy, pre, post = build(dataset)
     policy.train()
     opt = torch.optim.Adam(policy.get_optim_params(), lr=1e-3)
-    assert not any(p is q for p in policy.get_optim_params() for q in policy.ema_model.parameters())
+    trained = [p for group in policy.get_optim_params() for p in group["params"]]
+    assert not any(p is q for p in trained for q in policy.ema_model.parameters())
+    # every trainable weight once; the instruction's projection without weight decay (it died under it)
+    assert len({id(p) for p in trained}) == len(trained) == sum(1 for p in policy.parameters() if p.requires_grad)
+    no_decay = [g for g in policy.get_optim_params() if g.get("weight_decay") == 0.0]
+    assert [id(p) for g in no_decay for p in g["params"]] == [id(p) for p in policy.model.language_proj.parameters()]
     batch = pre(collate(ds, np.random.default_rng(0).integers(0, len(ds), 16)))
     for _ in range(30):
         loss, _ = policy.forward(dict(batch))
