@@ -44,7 +44,7 @@ def test_expert_sos_is_read_as_sos(seed):
     report = play(env, t.expert_segments(wp, 9))
     assert report.success and report.counted_cycles == 9 and report.details["pattern"] == SOS
     short, long_ = report.details["tap_durations_s"][:3], report.details["tap_durations_s"][3:6]
-    assert max(short) < 0.2 and min(long_) > 0.45  # the expert's dits ~0.1 s, dahs ~0.6 s
+    assert max(short) < 0.35 and min(long_) > 0.55  # the expert's dits ~0.23 s, dahs ~0.73 s
 
 
 @pytest.mark.parametrize("seed", SEEDS)

@@ -16,8 +16,8 @@ Reading the pattern (`classify_taps`): Morse is relative (a dah is about three d
 split into two groups at the split of their logarithms with the smallest within-group variance (2-means
 in 1-D, exhaustive). The split is accepted only if the shortest long tap lasts at least
 MIN_LONG_SHORT_RATIO times the longest short one; otherwise all taps are one class (long when they
-last DAH_MIN_S or more), which never reads as SOS. The expert's short taps touch for ~0.1 s and its
-long ones for ~0.6 s (shortest dah / longest dit >= 5.7 over 40 episodes), so 1.6 leaves a wide margin
+last DAH_MIN_S or more), which never reads as SOS. The expert's short taps touch for ~0.23 s and its
+long ones for ~0.73 s (shortest dah / longest dit >= 3.1 over 24 episodes), so 1.6 leaves a wide margin
 both ways, and a hand whose taps are all slower still reads correctly.
 """
 
@@ -37,7 +37,9 @@ from gym_cyclemanip.workcell import home_joint_vector, home_tcp
 SOS = "...---..."
 TIP_BELOW_TCP = 0.03  # the closed finger pads end this far below the tcp when pointing down
 CAP_TRAVEL = 0.006  # the cap's spring travel down to its stop
-PRESS_DEPTH = 0.004  # the expert pushes the tips this far below the cap's rest top (within the travel)
+PRESS_DEPTH = 0.006  # the expert pushes the tips this far below the cap's rest top: to the travel's stop.
+#                      At 4 mm the bench's policy (docs/results_all_tasks.md) dipped 1-11 mm short of its
+#                      expert's press on the taps it missed (the tips 1-3 mm above the cap on most of them)
 HOVER = 0.03  # the expert lifts the tips this far above the cap between taps
 TAP_REARM = 0.01  # the tips must rise this much above where they touched before the next tap counts
 NEAR_MARGIN = 0.02  # tips closer than this (plus their recent travel) to the cap: sample every substep
@@ -45,6 +47,8 @@ MIN_LONG_SHORT_RATIO = 1.6
 DAH_MIN_S = 0.3  # used only when the taps do not split into two groups
 HOME_TOLERANCE = 0.03  # m: the tcp counts as back home within this distance
 DOWN_STEPS, UP_STEPS = 4, 4  # 0.2 s each way
+DIT_HOLD_STEPS = 2  # a dit holds the press 0.1 s: a press that stays down a moment is a target the policy
+#                    reaches, where a press that turns straight back was rounded off short of the cap
 LONG_HOLD_STEPS = 10  # a dah holds the press 0.5 s longer than a dit
 LETTER_PAUSE_STEPS = 6  # 0.3 s between letters
 
@@ -93,7 +97,7 @@ class TapTracker:
 class MorseTapping(CyclicTask):
     name = "morse_tapping"
     gym_id = "MorseTapping-v0"
-    max_episode_steps = 260  # 1.5 x the expert's 174 steps (always nine taps, so one length for every N)
+    max_episode_steps = 290  # 1.5 x the expert's 194 steps (always nine taps, so one length for every N)
     fixed_cycles = 9  # SOS has nine taps by definition; a requested count is validated, then ignored
     object_body = "button"
     templates = (  # all ask for SOS and state the nine taps (the count every task's instruction states)
@@ -251,7 +255,7 @@ class MorseTapping(CyclicTask):
             if k in (3, 6):
                 segs.append(Segment(q(wp["hover"], 0.0), LETTER_PAUSE_STEPS, "letter pause"))
             segs.append(Segment(q(wp["press"], 0.0), DOWN_STEPS, f"tap {k + 1}"))
-            if symbol == "-":
-                segs.append(Segment(q(wp["press"], 0.0), LONG_HOLD_STEPS, f"tap {k + 1}"))
+            hold = DIT_HOLD_STEPS + (LONG_HOLD_STEPS if symbol == "-" else 0)
+            segs.append(Segment(q(wp["press"], 0.0), hold, f"tap {k + 1}"))
             segs.append(Segment(q(wp["hover"], 0.0), UP_STEPS, f"tap {k + 1}", ends_cycle=True))
         return segs + [Segment(home, 22, "return"), Segment(home, 12, "rest")]
