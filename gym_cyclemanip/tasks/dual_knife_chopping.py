@@ -10,8 +10,8 @@ substep while the blade is within reach of the board, through a hysteresis state
 2 substeps in contact, release after 15 without; notes A.3). A stroke counts only while that knife is
 held (a dropped knife landing on the board is not a chop), and a knife re-arms only after its blade has
 risen 1 cm above where it touched (the knife-height cross-check), so a blade resting or trembling on the
-board counts once. The expert lifts each blade 6 cm between its strokes and presses 4 mm "into" the
-board so that contact is certain. The report's details also give each knife's `height_dips` (dips of
+board counts once. The expert lifts each blade 6 cm between its strokes, aims 8 mm "into" the
+board so that contact is certain and stays there 0.1 s. The report's details also give each knife's `height_dips` (dips of
 >= 2 cm of the held blade, from its height alone), so that a count can be checked against the motion.
 """
 
@@ -40,8 +40,11 @@ from gym_cyclemanip.tasks.knife import (
 
 BOARD_HALF_Z = 0.01
 CHOP_LIFT = 0.06  # the blade's edge rises this far above the board between strokes
-CHOP_PRESS = 0.004
+CHOP_PRESS = 0.008  # the expert's blade target lies this far "into" the board; at 4 mm the bench's policy
+#                    (docs/results_all_tasks.md) made strokes that ended 7-11 mm above the board
 HALF_CHOP_STEPS = 7  # 0.35 s down (while the other knife goes up)
+CHOP_HOLD_STEPS = 2  # ...then 0.1 s held on the board: a press that stays down a moment is a target the policy
+#                      reaches, where one that turns straight back was rounded off short of it
 MAX_TILT_UPRIGHT = np.deg2rad(20)
 ON_STAND = 0.025  # at the end each knife must lie within this (xy) of where it started, i.e. on its stand
 
@@ -53,7 +56,7 @@ def _other(side: str) -> str:
 class DualKnifeChopping(CyclicTask):
     name = "dual_knife_chopping"
     gym_id = "DualKnifeChopping-v0"
-    max_episode_steps = 340  # 1.5 x the expert's 225 steps at N = 8 (measured: 176 at N = 1, +7 per stroke)
+    max_episode_steps = 380  # 1.5 x the expert's 252 steps at N = 8 (189 at N = 1, +9 per stroke; to the end condition)
     object_body = "knife_left"
     extra_held_bodies = ("knife_right",)
     bimanual = True
@@ -185,7 +188,8 @@ class DualKnifeChopping(CyclicTask):
             pose[side] = "down"
             if k > 0:
                 pose[order[k - 1]] = "up"  # the other knife rises while this one comes down
-            segs.append(Segment(both(pose["left"], pose["right"]), HALF_CHOP_STEPS, f"chop {k + 1}",
+            segs.append(Segment(both(pose["left"], pose["right"]), HALF_CHOP_STEPS, f"chop {k + 1}"))
+            segs.append(Segment(both(pose["left"], pose["right"]), CHOP_HOLD_STEPS, f"chop {k + 1}",
                                 ends_cycle=True))
         segs.append(Segment(both("up", "up"), HALF_CHOP_STEPS, "raise"))
         segs.append(Segment(both("lift", "lift"), 20, "carry back"))
