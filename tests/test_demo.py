@@ -45,7 +45,22 @@ def test_demo_generates_every_task_then_runs_the_shipped_policy(tmp_path):
 def test_a_task_without_a_shipped_checkpoint_is_a_clear_error():
     from lerobot_cyclemanip.showcase import checkpoint
 
-    with pytest.raises(FileNotFoundError, match="no trained checkpoint for 'morse_tapping'"):
-        checkpoint("morse_tapping")
+    with pytest.raises(FileNotFoundError, match="no trained checkpoint for 'egg_beating'"):
+        checkpoint("egg_beating")
     assert (checkpoint("bottle_shaking") / "config.json").exists()
     assert (REPO / "checkpoints" / "README.md").exists()
+
+
+def test_every_shipped_checkpoint_is_listed_with_its_result():
+    """Each folder under checkpoints/<kind>/<task> has its row in checkpoints/README.md and is the one
+    `cyclemanip demo --policy-task <task>` finds for its kind."""
+    from lerobot_cyclemanip.showcase import CHECKPOINTS, checkpoint
+
+    readme = (CHECKPOINTS / "README.md").read_text()
+    shipped = sorted(p for p in CHECKPOINTS.glob("*/*") if (p / "model.safetensors").exists())
+    assert len(shipped) >= 6
+    for path in shipped:
+        kind, task = path.parent.name, path.name
+        assert f"| `{kind}/{task}/` |" in readme, f"{kind}/{task} has no row in checkpoints/README.md"
+        assert checkpoint(task, kind) == path
+        assert json.loads((path / "train_config.json").read_text())["dataset"]["root"].rstrip("/").endswith(task)

@@ -278,13 +278,17 @@ def plot(out: Path, tasks: list[str], methods: list[str], rows: list[dict]) -> l
     plots = out / "plots"
     plots.mkdir(exist_ok=True)
     written = []
-    fig, axes = plt.subplots(1, len(tasks), figsize=(5 * len(tasks), 3.5), squeeze=False)
-    for ax, task in zip(axes[0], tasks, strict=True):
+    cols = min(4, len(tasks))  # eight tasks read as two rows of four
+    rows_n = -(-len(tasks) // cols)
+    fig, axes = plt.subplots(rows_n, cols, figsize=(5 * cols, 3.5 * rows_n), squeeze=False)
+    for ax in axes.flat[len(tasks):]:
+        ax.set_axis_off()
+    for ax, task in zip(axes.flat[:len(tasks)], tasks, strict=True):
         for r in (r for r in rows if r["task"] == task):
             ns = sorted(int(n) for n in r["per_n"])
             ax.plot(ns, [r["per_n"][str(n)]["success_rate"] for n in ns], marker="o", label=r["method"])
         ax.set(title=task, xlabel="commanded cycles N", ylabel="success (%)", ylim=(-5, 105))
-    axes[0][0].legend(fontsize=7)
+    axes.flat[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(plots / "success_by_n.png", dpi=120)
     written.append(plots / "success_by_n.png")
