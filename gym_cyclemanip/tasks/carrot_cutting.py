@@ -18,8 +18,7 @@ other arm (a knife dropped on the carrot, or a cut on a loose carrot, is not a c
 also give `height_dips`, the held blade's dips of >= 2 cm over the carrot counted from its height alone,
 so that a count can be checked against the knife's motion (they agree on expert cuts; strokes that stop
 short of the carrot dip without counting). The expert lifts
-the blade 5 cm above the carrot between cuts, aims 8 mm "into" it so that contact is certain and stays
-there 0.1 s.
+the blade 5 cm above the carrot between cuts and presses 4 mm "into" it so that contact is certain.
 """
 
 from __future__ import annotations
@@ -46,14 +45,11 @@ from gym_cyclemanip.tasks.knife import (
 
 BOARD_HALF = (0.15, 0.06, 0.01)
 CUT_LIFT = 0.05  # the blade's edge rises this far above the carrot between cuts
-CUT_PRESS = 0.008  # the expert's blade target lies this far "into" the carrot; at 4 mm the bench's policy
-#                   (docs/results_all_tasks.md) made the right number of strokes but some ended above the carrot
+CUT_PRESS = 0.004
 CUT_STEP = 0.01  # the knife moves this far along the carrot between cuts
 FIRST_CUT = 0.02  # the first cut is this far from the carrot's tip
 MAX_CUTS = 8  # the expert plans this many cut positions (N = 1..8)
 HALF_CUT_STEPS = 7  # 0.35 s down, 0.35 s up
-CUT_HOLD_STEPS = 2  # ...with 0.1 s held on the carrot between: a press that stays down a moment is a target
-#                     the policy reaches, where one that turns straight back was rounded off short of it
 SHIFT_STEPS = 4
 HOLD_ABOVE_BOARD = 0.034  # holder tcp above the board: its pads (3 cm below the tcp) clear the board
 HOLD_FROM_END = 0.025  # the holder grips the carrot this far from its end
@@ -68,7 +64,7 @@ def _other(side: str) -> str:
 class CarrotCutting(CyclicTask):
     name = "carrot_cutting"
     gym_id = "CarrotCutting-v0"
-    max_episode_steps = 500  # 1.5 x the expert's 333 steps at N = 8 (193 at N = 1, +20 per cut; to the end condition)
+    max_episode_steps = 460  # 1.5 x the expert's 306 steps at N = 8 (measured: 180 at N = 1, +18 per cut)
     max_cycles = MAX_CUTS
     max_cycles_reason = f"the carrot has room for {MAX_CUTS} cuts {CUT_STEP * 100:g} cm apart"
     object_body = "knife"
@@ -240,7 +236,6 @@ class CarrotCutting(CyclicTask):
                                                Segment(knife_at("up0"), 24, "carry")]
         for k in range(target_cycles):
             segs.append(Segment(knife_at(f"down{k}"), HALF_CUT_STEPS, f"cut {k + 1}"))
-            segs.append(Segment(knife_at(f"down{k}"), CUT_HOLD_STEPS, f"cut {k + 1}"))
             segs.append(Segment(knife_at(f"up{k}"), HALF_CUT_STEPS, f"cut {k + 1}", ends_cycle=True))
             if k + 1 < target_cycles:
                 segs.append(Segment(knife_at(f"up{k + 1}"), SHIFT_STEPS, f"move {k + 1}"))
