@@ -11,8 +11,9 @@ substep while the blade is within reach of the board, through a hysteresis state
 held (a dropped knife landing on the board is not a chop), and a knife re-arms only after its blade has
 risen 1 cm above where it touched (the knife-height cross-check), so a blade resting or trembling on the
 board counts once. The expert lifts each blade 6 cm between its strokes, aims 8 mm "into" the
-board so that contact is certain and stays there 0.1 s. The report's details also give each knife's `height_dips` (dips of
->= 2 cm of the held blade, from its height alone), so that a count can be checked against the motion.
+board so that contact is certain and stays there 0.1 s. The report's details also give each knife's
+`height_dips` (dips of >= 2 cm of the held blade, from its height alone), so that a count can be checked
+against the motion.
 """
 
 from __future__ import annotations
