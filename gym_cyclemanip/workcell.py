@@ -74,6 +74,15 @@ class Workcell:
     def tcp(self, side: str) -> np.ndarray:
         return self.data.site_xpos[self.arms[side].tcp_site].copy()
 
+    def tcp_pose_at(self, side: str, arm_q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The tcp's position and 3x3 rotation with the arm at `arm_q` (forward kinematics on the IK's
+        scratch data; the simulation is untouched)."""
+        arm = self.arms[side]
+        self._scratch.qpos[arm.qpos] = arm_q
+        mujoco.mj_kinematics(self.model, self._scratch)
+        return (self._scratch.site_xpos[arm.tcp_site].copy(),
+                self._scratch.site_xmat[arm.tcp_site].reshape(3, 3).copy())
+
     def arm_speed(self, side: str) -> float:
         return float(np.abs(self.data.qvel[self.arms[side].dof]).max())
 

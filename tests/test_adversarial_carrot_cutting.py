@@ -4,7 +4,6 @@ Each case edits the expert's own joint-space plan (same waypoints, same physics)
 known by construction.
 """
 
-import mujoco
 import numpy as np
 import pytest
 from conftest import episode_setup, play, segments_before, segments_from
@@ -108,13 +107,9 @@ def test_sawing_and_trembling_on_the_carrot_count_once(seed):
 
 def _tcp_pose_shifted(t, q, along_blade):
     """The tcp pose of knife-arm joints `q`, moved `along_blade` metres along the knife (horizontal)."""
-    fk = mujoco.MjData(t.wc.model)
-    arm = t.wc.arms[t.side]
-    fk.qpos[arm.qpos] = q
-    mujoco.mj_kinematics(t.wc.model, fk)
-    rot = fk.site_xmat[arm.tcp_site].reshape(3, 3).copy()
+    pos, rot = t.wc.tcp_pose_at(t.side, q)
     knife_dir = np.array([-np.sin(t.carrot_yaw), np.cos(t.carrot_yaw), 0.0])
-    return fk.site_xpos[arm.tcp_site] + along_blade * knife_dir, rot
+    return pos + along_blade * knife_dir, rot
 
 
 @pytest.mark.parametrize("seed", SEEDS)

@@ -4,7 +4,6 @@ Each case edits the expert's own plan (same waypoints, same physics), so the num
 drops are known by construction.
 """
 
-import mujoco
 import numpy as np
 import pytest
 from conftest import episode_setup, play
@@ -48,7 +47,7 @@ def drops(t, wps, n, offset_xy=None):
     w = dict(wps[t.dropper_side])
     if offset_xy is not None:
         for key in ("hover", "dip"):  # re-solve the shifted points, starting from the expert's own
-            pos, rot = _fk(t, t.dropper_side, w[key])
+            pos, rot = t.wc.tcp_pose_at(t.dropper_side, w[key])
             res = t.wc.ik(t.dropper_side, pos + [*offset_xy, 0.0], rot, w[key])
             assert res.ok
             w[key] = res.q
@@ -63,16 +62,6 @@ def _both(t, wps, dropper_q):
     flask = (wps[t.side]["grasp"], 0.0)
     dropper = (dropper_q, 0.0)
     return t.arms_target(flask, dropper) if t.side == "left" else t.arms_target(dropper, flask)
-
-
-def _fk(t, side, q):
-    """tcp position and rotation of one arm at joints q (on a scratch copy of the state)."""
-    m = t.wc.model
-    d = mujoco.MjData(m)
-    arm = t.wc.arms[side]
-    d.qpos[arm.qpos] = q
-    mujoco.mj_kinematics(m, d)
-    return d.site_xpos[arm.tcp_site].copy(), d.site_xmat[arm.tcp_site].reshape(3, 3).copy()
 
 
 def with_drops(segs, new_drops):
@@ -159,3 +148,20 @@ def test_standing_still_counts_nothing():
     report = play(env, [Segment(home_joint_vector(), 200, "still")])
     assert report.counted_cycles == 0 and report.details["drops"] == 0
     assert not report.end_condition_met and not report.success
+
+
+@pytest.mark.parametrize("reaim", [True, False])
+def test_the_expert_aims_its_dips_at_where_the_mouth_is(monkeypatch, reaim):
+    """The flask slid 1.5 cm along its clamp after the expert planned (its arm still grasps the tab, further
+    in): the re-aimed dips follow the mouth and add the three drops; the plan's own points (re-aiming off)
+    dip 1.5 cm away from it, beyond the mouth's 1.2 cm radius, and add none."""
+    from gym_cyclemanip.tasks import chemical_mixing
+
+    if not reaim:
+        monkeypatch.setattr(chemical_mixing, "MAX_REAIM", 0.0)
+    env, t, wps = setup(0)
+    adr = t.wc.model.jnt_qposadr[t.wc.model.joint("flask_free").id]
+    t.wc.data.qpos[adr:adr + 2] += 0.015 * np.array([np.cos(t.tab_angle), np.sin(t.tab_angle)])
+    report = play(env, t.expert_segments(wps, N))
+    assert report.details["drops"] == (DROPS if reaim else 0)
+    assert report.success == reaim

@@ -4,7 +4,6 @@ Each case edits the expert's own joint-space plan (same waypoints, same physics)
 known by construction.
 """
 
-import mujoco
 import numpy as np
 import pytest
 from conftest import episode_setup, play
@@ -48,15 +47,11 @@ def rolls(t, wps, n, fraction=1.0, steps=10):
 
 def lifted_wps(t, wps, dz):
     """Waypoints `dz` above the near and far ends of the roll (both arms), solved with the same IK."""
-    fk = mujoco.MjData(t.wc.model)  # a scratch state for forward kinematics; the episode's is untouched
     out = {}
     for side, w in wps.items():
         out[side] = {}
-        arm = t.wc.arms[side]
         for key in ("grasp", "far"):
-            fk.qpos[arm.qpos] = w[key]
-            mujoco.mj_kinematics(t.wc.model, fk)
-            tcp, rot = fk.site_xpos[arm.tcp_site].copy(), fk.site_xmat[arm.tcp_site].reshape(3, 3).copy()
+            tcp, rot = t.wc.tcp_pose_at(side, w[key])
             res = t.wc.ik(side, tcp + [0, 0, dz], rot, w[key])
             assert res.ok
             out[side][key] = res.q

@@ -129,3 +129,21 @@ def test_segment_expert_holds_its_last_target_and_count():
     assert len(ex) == 5 and ex.finished and ex.cycles_done == 1
     np.testing.assert_allclose(out[2], 1.0)  # smoothstep reaches each target exactly
     np.testing.assert_allclose(out[-1], 2.0)  # after the plan: hold the last target
+
+
+def test_segment_expert_resolves_a_function_target_when_its_segment_starts():
+    from gym_cyclemanip.expert import Segment, SegmentExpert
+
+    world = {"goal": 1.0, "calls": 0}
+
+    def aim():  # a closed-loop target: reads the world when its segment starts
+        world["calls"] += 1
+        return np.full(14, world["goal"])
+
+    ex = SegmentExpert(np.zeros(14), [Segment(np.ones(14), 2, "a"), Segment(aim, 2, "b")])
+    ex.act()
+    world["goal"] = 3.0  # changes after planning, before segment "b" starts
+    out = [ex.act() for _ in range(4)]
+    assert world["calls"] == 1 and ex.phase == "b"
+    np.testing.assert_allclose(out[0], 1.0)
+    np.testing.assert_allclose(out[-1], 3.0)  # the goal as it was when "b" started, held after the end

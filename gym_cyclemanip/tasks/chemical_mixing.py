@@ -59,6 +59,7 @@ DIP_DWELL = 3  # ...staying there this many control steps: 5 mrad of jitter on b
 #                the mouth (the flask arm rocks the held flask on the table, up to 5 degrees) by several mm,
 #                and dips that only touched bottom (4 mm above the mouth) passed 15-21 mm from its axis
 #                in one episode of 48 (1 drop of 3; the mouth's radius is 12 mm)
+MAX_REAIM = 0.03  # the expert re-aims the dropper at the mouth by at most this much (see `_reaimed_dropper_q`)
 DROPPER_SETTLE_STEPS = 36  # control steps before the dropper arm closes on the dropper (reach, descend)
 MIN_LEAN = np.deg2rad(2)  # a settled dropper leaning less than this is taken as upright
 DROP_LOW = 0.012  # a drop: the tip comes within this height above the mouth, over it
@@ -261,6 +262,7 @@ class ChemicalMixing(CyclicTask):
             held, tip, lean = np.array([0.0, 0.0, held @ axis]), np.array([*self.stand_xy, TABLE_Z]), 0.0
         grasp = tip + held
         mouth = np.array([*self.flask_xy, self.mouth_z_rest])
+        self._planned_mouth, self._planned_held = mouth, held
         hover = mouth + [0, 0, DROP_HOVER] + held
         points = [("pre", grasp + [0, 0, 0.06]), ("grasp", grasp),
                   ("lift", grasp + [0, 0, STAND_HEIGHT + 0.05]),
@@ -277,11 +279,34 @@ class ChemicalMixing(CyclicTask):
         return wps
 
     def _target(self, wps, flask_key: str, flask_grip: float, dropper_key: str | None,
-                dropper_grip: float) -> np.ndarray:
+                dropper_grip: float, reaim: bool = False) -> np.ndarray:
+        dropper_q = None if dropper_key is None else (
+            self._reaimed_dropper_q(wps, dropper_key) if reaim else wps[self.dropper_side][dropper_key])
         poses = {self.side: (wps[self.side][flask_key], flask_grip),
-                 self.dropper_side: None if dropper_key is None else (wps[self.dropper_side][dropper_key],
-                                                                      dropper_grip)}
+                 self.dropper_side: None if dropper_q is None else (dropper_q, dropper_grip)}
         return self.arms_target(poses["left"], poses["right"])
+
+    def _reaimed_dropper_q(self, wps, key: str) -> np.ndarray:
+        """The dropper arm's joints for waypoint `key`, moved by where the mouth and the held dropper's tip
+        are now against where the plan put them (at most MAX_REAIM).
+
+        Planned once at reset, the dips went where the mouth had been: 5 mrad of joint noise on the flask
+        arm rocks the held flask by several mm, and a policy's slightly off grasp tilts it by 5 degrees
+        (the mouth 1-3 cm away), so the expert's noise-injected episodes missed the mouth (45% of them
+        kept at 0.02 rad) and its data never showed a dip that follows the mouth; the policy's dips then
+        landed 1.5-2.5 cm off in most unseen episodes. Re-aimed when each carry, hover and dip starts,
+        the demonstrations correct for what moved."""
+        side, planned = self.dropper_side, wps[self.dropper_side][key]
+        if not self.extra_monitors[0].held:
+            return planned
+        d = self.wc.data
+        mouth = d.xpos[self.object_id] + d.xmat[self.object_id].reshape(3, 3)[:, 2] * (self.body_height + NECK_LEN)
+        held = self.wc.tcp(side) - d.xpos[self.dropper_id]
+        shift = (mouth - self._planned_mouth) + (held - self._planned_held)
+        shift *= min(1.0, MAX_REAIM / max(float(np.linalg.norm(shift)), 1e-9))
+        pos, rot = self.wc.tcp_pose_at(side, planned)
+        res = self.wc.ik(side, pos + shift, rot, planned)
+        return res.q if res.ok else planned
 
     def expert_segments(self, wps: dict[str, dict[str, np.ndarray]], target_cycles: int) -> list[Segment]:
         closed, open_ = 0.0, GRIPPER_MAX
@@ -289,16 +314,19 @@ class ChemicalMixing(CyclicTask):
         def q(flask_key, dropper_key, flask_grip=closed, dropper_grip=closed):
             return self._target(wps, flask_key, flask_grip, dropper_key, dropper_grip)
 
+        def aimed(dropper_key):  # the dropper over the mouth: re-aimed when the segment starts
+            return lambda: self._target(wps, "grasp", closed, dropper_key, closed, reaim=True)
+
         segs = [Segment(q("pre", "pre", open_, open_), 24, "reach"),
                 Segment(q("grasp", "grasp", open_, open_), 12, "descend"),
                 Segment(q("grasp", "grasp"), 10, "grasp"),
                 Segment(q("grasp", "lift"), 12, "take dropper"),
-                Segment(q("grasp", "approach"), 14, "carry dropper"),
-                Segment(q("grasp", "hover"), 6, "carry dropper")]
+                Segment(aimed("approach"), 14, "carry dropper"),
+                Segment(aimed("hover"), 6, "carry dropper")]
         for k in range(DROPS):
-            segs += [Segment(q("grasp", "dip"), 5, f"drop {k + 1}"),
-                     Segment(q("grasp", "dip"), DIP_DWELL, f"drop {k + 1}"),
-                     Segment(q("grasp", "hover"), 5, f"drop {k + 1}")]
+            segs += [Segment(aimed("dip"), 5, f"drop {k + 1}"),
+                     Segment(aimed("dip"), DIP_DWELL, f"drop {k + 1}"),
+                     Segment(aimed("hover"), 5, f"drop {k + 1}")]
         segs += [Segment(q("grasp", "lift"), 16, "return dropper"),
                  Segment(q("grasp", "grasp"), 14, "stand dropper"),
                  Segment(q("grasp", "grasp", closed, open_), 8, "release dropper"),
