@@ -146,3 +146,24 @@ def test_dropping_a_knife_on_the_board_fails_as_dropped(seed):
     assert not report.success and report.failure == "object dropped while held"
     assert report.counted_cycles == 2
 
+
+
+@pytest.mark.parametrize("reaim", [True, False])
+def test_the_expert_deepens_strokes_of_a_knife_that_pitched_in_the_grasp(monkeypatch, reaim):
+    """Under generate's joint noise (0.01 rad, this preset's) the left knife of this episode pitches 16-19
+    degrees in the grasp, which lifts its blade's lowest point: the expert's strokes, aimed when each starts,
+    still reach the board and count all eight; aimed once at reset (re-aiming off), three of the left
+    knife's four miss it."""
+    import gymnasium as gym
+
+    from gym_cyclemanip import gym_id
+    from gym_cyclemanip.tasks import dual_knife_chopping
+    from lerobot_cyclemanip.recording import HOLD_STEPS, NoiseSpec, _attempt, episode_seed
+
+    if not reaim:
+        monkeypatch.setattr(dual_knife_chopping, "MAX_REAIM", 0.0)
+    env = gym.make(gym_id(TASK), obs_type="state")
+    _, _, _, reason = _attempt(env.unwrapped, episode_seed(0, 1003, 0), 8, NoiseSpec(0.01, 0.9),
+                               env.spec.max_episode_steps, HOLD_STEPS, record=False)
+    strokes = env.unwrapped.cyclic_task.extra_details()["strokes_left"]
+    assert (reason, strokes) == ((None, 4) if reaim else ("counted 5 cycles, commanded 8", 1))

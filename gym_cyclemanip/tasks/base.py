@@ -178,6 +178,14 @@ class CyclicTask(ABC):
                 return sols
         raise ExpertPlanningError(f"{self.name}: {why}")
 
+    def shifted_q(self, side: str, arm_q: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        """Arm joints `arm_q` re-solved with the tcp moved by `delta` (m, world frame) and its orientation
+        kept: a closed-loop expert's correction of a planned waypoint. `arm_q` itself where that is out of
+        reach."""
+        pos, rot = self.wc.tcp_pose_at(side, arm_q)
+        res = self.wc.ik(side, pos + np.asarray(delta, dtype=float), rot, arm_q)
+        return res.q if res.ok else arm_q
+
     def object_top_z(self) -> float:
         """Upper bound of the key object's highest point (world z), from its geoms' bounding spheres."""
         d = self.wc.data

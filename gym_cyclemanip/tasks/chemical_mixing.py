@@ -304,9 +304,7 @@ class ChemicalMixing(CyclicTask):
         held = self.wc.tcp(side) - d.xpos[self.dropper_id]
         shift = (mouth - self._planned_mouth) + (held - self._planned_held)
         shift *= min(1.0, MAX_REAIM / max(float(np.linalg.norm(shift)), 1e-9))
-        pos, rot = self.wc.tcp_pose_at(side, planned)
-        res = self.wc.ik(side, pos + shift, rot, planned)
-        return res.q if res.ok else planned
+        return self.shifted_q(side, planned, shift)
 
     def expert_segments(self, wps: dict[str, dict[str, np.ndarray]], target_cycles: int) -> list[Segment]:
         closed, open_ = 0.0, GRIPPER_MAX

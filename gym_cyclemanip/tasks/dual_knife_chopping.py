@@ -11,7 +11,8 @@ substep while the blade is within reach of the board, through a hysteresis state
 held (a dropped knife landing on the board is not a chop), and a knife re-arms only after its blade has
 risen 1 cm above where it touched (the knife-height cross-check), so a blade resting or trembling on the
 board counts once. The expert lifts each blade 6 cm between its strokes, aims 8 mm "into" the
-board so that contact is certain and stays there 0.1 s. The report's details also give each knife's
+board so that contact is certain (the depth measured from the held blade when each stroke starts: the
+knife pitches in the grasp) and stays there 0.1 s. The report's details also give each knife's
 `height_dips` (dips of >= 2 cm of the held blade, from its height alone), so that a count can be checked
 against the motion.
 """
@@ -46,6 +47,7 @@ CHOP_PRESS = 0.008  # the expert's blade target lies this far "into" the board; 
 HALF_CHOP_STEPS = 7  # 0.35 s down (while the other knife goes up)
 CHOP_HOLD_STEPS = 2  # ...then 0.1 s held on the board: a press that stays down a moment is a target the policy
 #                      reaches, where one that turns straight back was rounded off short of it
+MAX_REAIM = 0.02  # each stroke's depth is corrected by at most this much (see `_aimed_stroke_q`)
 MAX_TILT_UPRIGHT = np.deg2rad(20)
 ON_STAND = 0.025  # at the end each knife must lie within this (xy) of where it started, i.e. on its stand
 
@@ -175,11 +177,39 @@ class DualKnifeChopping(CyclicTask):
                  for grip in (yaw + np.pi / 2, yaw - np.pi / 2)], side=side)
         return wps
 
+    def _aimed_stroke_q(self, wps, side: str) -> np.ndarray:
+        """The `side` arm's "down" joints, deepened or raised by how far the held blade's lowest point now
+        lies from where the plan put it below the tcp.
+
+        Planned once, every stroke aimed the edge CHOP_PRESS into the board as the knife lay in the hand at
+        reset; but each impact pitches the knife in the grasp by about a degree (7 degrees at the first
+        stroke, 11 after four, in a clean episode) and 0.01 rad of joint noise made it 16-19 degrees, which
+        lifts the blade's lowest point: the noisy expert's later strokes stopped 1-3 mm above the board and
+        missed their count (8 of 16 attempts kept at N = 8, 14 re-aimed),
+        and its data never showed a stroke that goes deeper for a pitched knife. Measured when the stroke
+        starts (the knife in the air, at "up")."""
+        counter, shape = self.counters[side], self.shapes[side]
+        if not self._knife_held(side):
+            return wps[side]["down"]
+        below_tcp = self.wc.tcp(side)[2] - counter.blade_low()
+        dz = float(np.clip(below_tcp - shape.tcp_above_edge, -MAX_REAIM, MAX_REAIM))
+        return self.shifted_q(side, wps[side]["down"], [0.0, 0.0, dz])
+
     def expert_segments(self, wps: dict[str, dict[str, np.ndarray]], target_cycles: int) -> list[Segment]:
         closed = 0.0
 
         def both(left_key, right_key):
             return self.both_target(wps, left_key, closed, right_key, closed)
+
+        def stroke(left_key, right_key, side, cache):
+            """Both arms' targets with `side`'s "down" aimed when the stroke starts (kept for its hold)."""
+            def target():
+                if "q" not in cache:
+                    cache["q"] = self._aimed_stroke_q(wps, side)
+                keys = {"left": left_key, "right": right_key}
+                q = {s: cache["q"] if s == side else wps[s][keys[s]] for s in ARMS}
+                return self.arms_target((q["left"], closed), (q["right"], closed))
+            return target
 
         segs = self.pick_segments_both(wps) + [Segment(both("lift", "lift"), 12, "lift"),
                                                Segment(both("up", "up"), 20, "carry")]
@@ -189,9 +219,9 @@ class DualKnifeChopping(CyclicTask):
             pose[side] = "down"
             if k > 0:
                 pose[order[k - 1]] = "up"  # the other knife rises while this one comes down
-            segs.append(Segment(both(pose["left"], pose["right"]), HALF_CHOP_STEPS, f"chop {k + 1}"))
-            segs.append(Segment(both(pose["left"], pose["right"]), CHOP_HOLD_STEPS, f"chop {k + 1}",
-                                ends_cycle=True))
+            aimed = stroke(pose["left"], pose["right"], side, {})
+            segs.append(Segment(aimed, HALF_CHOP_STEPS, f"chop {k + 1}"))
+            segs.append(Segment(aimed, CHOP_HOLD_STEPS, f"chop {k + 1}", ends_cycle=True))
         segs.append(Segment(both("up", "up"), HALF_CHOP_STEPS, "raise"))
         segs.append(Segment(both("lift", "lift"), 20, "carry back"))
         return segs + self.put_back_segments_both(wps, "place", 12)
