@@ -157,11 +157,11 @@ def test_the_expert_deepens_strokes_of_a_knife_that_pitched_in_the_grasp(monkeyp
     import gymnasium as gym
 
     from gym_cyclemanip import gym_id
-    from gym_cyclemanip.tasks import dual_knife_chopping
+    from gym_cyclemanip.tasks import knife
     from lerobot_cyclemanip.recording import HOLD_STEPS, NoiseSpec, _attempt, episode_seed
 
     if not reaim:
-        monkeypatch.setattr(dual_knife_chopping, "MAX_REAIM", 0.0)
+        monkeypatch.setattr(knife, "MAX_REAIM", 0.0)
     env = gym.make(gym_id(TASK), obs_type="state")
     _, _, _, reason = _attempt(env.unwrapped, episode_seed(0, 1003, 0), 8, NoiseSpec(0.01, 0.9),
                                env.spec.max_episode_steps, HOLD_STEPS, record=False)

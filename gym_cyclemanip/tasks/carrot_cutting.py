@@ -18,7 +18,10 @@ other arm (a knife dropped on the carrot, or a cut on a loose carrot, is not a c
 also give `height_dips`, the held blade's dips of >= 2 cm over the carrot counted from its height alone,
 so that a count can be checked against the knife's motion (they agree on expert cuts; strokes that stop
 short of the carrot dip without counting). The expert lifts
-the blade 5 cm above the carrot between cuts and presses 4 mm "into" it so that contact is certain.
+the blade 5 cm above the carrot between cuts and presses the middle of its edge 4 mm "into" it so that
+contact is certain, the depth measured from the held blade when each cut starts (the knife pitches in the
+grasp, and the blade's middle, over the carrot, then rides higher than its ends: with 0.01 rad of joint
+noise the plan made once at reset kept 3 of 16 attempts at N = 8, aimed per cut 16).
 """
 
 from __future__ import annotations
@@ -38,9 +41,11 @@ from gym_cyclemanip.tasks.knife import (
     StrokeCounter,
     add_knife,
     add_stand,
+    edge_middle_z,
     height_dips,
     knife_axis,
     place_knife,
+    stroke_depth_correction,
 )
 
 BOARD_HALF = (0.15, 0.06, 0.01)
@@ -232,10 +237,21 @@ class CarrotCutting(CyclicTask):
             poses = {self.side: (wps[self.side][key], grip), self.holder: (wps[self.holder]["grasp"], closed)}
             return self.arms_target(poses["left"], poses["right"])
 
+        def aimed_cut(k: int):  # the cut's depth corrected for the knife's pitch when the cut starts
+            def target() -> np.ndarray:
+                q = wps[self.side][f"down{k}"]
+                if self.held:
+                    edge = edge_middle_z(self.wc.data, self.counter.blade_geom, self.knife_shape.blade_half)
+                    dz = stroke_depth_correction(self.wc.tcp(self.side)[2], edge, self.knife_shape)
+                    q = self.shifted_q(self.side, q, [0.0, 0.0, dz])
+                poses = {self.side: (q, closed), self.holder: (wps[self.holder]["grasp"], closed)}
+                return self.arms_target(poses["left"], poses["right"])
+            return target
+
         segs = self.pick_segments_both(wps) + [Segment(knife_at("lift"), 12, "lift"),
                                                Segment(knife_at("up0"), 24, "carry")]
         for k in range(target_cycles):
-            segs.append(Segment(knife_at(f"down{k}"), HALF_CUT_STEPS, f"cut {k + 1}"))
+            segs.append(Segment(aimed_cut(k), HALF_CUT_STEPS, f"cut {k + 1}"))
             segs.append(Segment(knife_at(f"up{k}"), HALF_CUT_STEPS, f"cut {k + 1}", ends_cycle=True))
             if k + 1 < target_cycles:
                 segs.append(Segment(knife_at(f"up{k + 1}"), SHIFT_STEPS, f"move {k + 1}"))

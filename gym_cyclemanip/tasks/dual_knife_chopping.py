@@ -38,6 +38,7 @@ from gym_cyclemanip.tasks.knife import (
     height_dips,
     knife_axis,
     place_knife,
+    stroke_depth_correction,
 )
 
 BOARD_HALF_Z = 0.01
@@ -47,7 +48,6 @@ CHOP_PRESS = 0.008  # the expert's blade target lies this far "into" the board; 
 HALF_CHOP_STEPS = 7  # 0.35 s down (while the other knife goes up)
 CHOP_HOLD_STEPS = 2  # ...then 0.1 s held on the board: a press that stays down a moment is a target the policy
 #                      reaches, where one that turns straight back was rounded off short of it
-MAX_REAIM = 0.02  # each stroke's depth is corrected by at most this much (see `_aimed_stroke_q`)
 MAX_TILT_UPRIGHT = np.deg2rad(20)
 ON_STAND = 0.025  # at the end each knife must lie within this (xy) of where it started, i.e. on its stand
 
@@ -178,21 +178,12 @@ class DualKnifeChopping(CyclicTask):
         return wps
 
     def _aimed_stroke_q(self, wps, side: str) -> np.ndarray:
-        """The `side` arm's "down" joints, deepened or raised by how far the held blade's lowest point now
-        lies from where the plan put it below the tcp.
-
-        Planned once, every stroke aimed the edge CHOP_PRESS into the board as the knife lay in the hand at
-        reset; but each impact pitches the knife in the grasp by about a degree (7 degrees at the first
-        stroke, 11 after four, in a clean episode) and 0.01 rad of joint noise made it 16-19 degrees, which
-        lifts the blade's lowest point: the noisy expert's later strokes stopped 1-3 mm above the board and
-        missed their count (8 of 16 attempts kept at N = 8, 14 re-aimed),
-        and its data never showed a stroke that goes deeper for a pitched knife. Measured when the stroke
-        starts (the knife in the air, at "up")."""
-        counter, shape = self.counters[side], self.shapes[side]
+        """The `side` arm's "down" joints with the depth corrected for the held knife's pitch, measured when
+        the stroke starts (the knife in the air, at "up"; `knife.stroke_depth_correction`). Planned once at
+        reset, the noisy expert kept 8 of 16 attempts at N = 8 and 0.01 rad; aimed per stroke, 14."""
         if not self._knife_held(side):
             return wps[side]["down"]
-        below_tcp = self.wc.tcp(side)[2] - counter.blade_low()
-        dz = float(np.clip(below_tcp - shape.tcp_above_edge, -MAX_REAIM, MAX_REAIM))
+        dz = stroke_depth_correction(self.wc.tcp(side)[2], self.counters[side].blade_low(), self.shapes[side])
         return self.shifted_q(side, wps[side]["down"], [0.0, 0.0, dz])
 
     def expert_segments(self, wps: dict[str, dict[str, np.ndarray]], target_cycles: int) -> list[Segment]:

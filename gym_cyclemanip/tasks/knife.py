@@ -134,6 +134,28 @@ def box_aabb(data: mujoco.MjData, geom: int, half) -> tuple[np.ndarray, np.ndarr
     return data.geom_xpos[geom].copy(), np.abs(data.geom_xmat[geom].reshape(3, 3)) @ np.asarray(half)
 
 
+MAX_REAIM = 0.02  # the experts correct a stroke's depth by at most this much (`stroke_depth_correction`)
+
+
+def edge_middle_z(data: mujoco.MjData, blade_geom: int, blade_half) -> float:
+    """World height of the middle of the blade's edge (the point a carrot cut aims at the carrot's axis)."""
+    return float(data.geom_xpos[blade_geom][2] - data.geom_xmat[blade_geom].reshape(3, 3)[2, 2] * blade_half[2])
+
+
+def stroke_depth_correction(tcp_z: float, edge_z: float, shape: KnifeShape) -> float:
+    """How far (m, world z; negative: deeper) a stroke's planned tcp target must move so that the edge point
+    that strikes (`edge_z` now: the blade's lowest point on a board, its middle over a carrot) goes where the
+    plan meant the edge to go, from the tcp and that point now.
+
+    The knife pitches in the grasp: each impact turns it by about a degree (7 degrees at a dual-knife
+    expert's first stroke, 11 after four, in a clean episode) and 0.01 rad of joint noise made it 16-19
+    degrees, which lifts the blade's lowest point; strokes planned at reset for a level knife then stopped
+    1-3 mm short of their target and missed the count. An expert that measures this when each stroke
+    starts reaches the target, and its noise-injected demonstrations show strokes that go deeper for a
+    pitched knife."""
+    return float(np.clip((tcp_z - edge_z) - shape.tcp_above_edge, -MAX_REAIM, MAX_REAIM))
+
+
 def height_dips(heights: list[float]) -> int:
     """The height cross-check reported beside a contact count: dips of a held blade's lowest point (one
     sample per control step while over the target, `StrokeCounter.over_target`) by at least
