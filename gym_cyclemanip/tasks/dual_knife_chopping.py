@@ -2,7 +2,7 @@
 N down-strokes in total, then both knives go back on their stands and the arms withdraw.
 
 One cycle = one down-stroke of either knife onto the board (fixed to the table). The expert starts with
-the arm drawn from the seed and then alternates: one knife rises while the other comes down, as in the
+the left knife and then alternates: one knife rises while the other comes down, as in the
 reference. Alternation is the expert's style, not a success criterion: the count is the total.
 
 Counted per knife from contacts only, then summed: the blade touching the board, sampled every physics
@@ -25,7 +25,7 @@ import numpy as np
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import WORLD_CONAFFINITY, WORLD_CONTYPE
-from gym_cyclemanip.scene import ARMS, SUBSTEPS, TABLE_Z
+from gym_cyclemanip.scene import ARM_X, ARMS, SUBSTEPS, TABLE_Z
 from gym_cyclemanip.tasks.base import CyclicTask
 from gym_cyclemanip.tasks.knife import (
     GRASP_ABOVE_CENTRE,
@@ -63,7 +63,7 @@ class DualKnifeChopping(CyclicTask):
     object_body = "knife_left"
     extra_held_bodies = ("knife_right",)
     bimanual = True
-    arms = "both (one knife each; the arm that chops first is drawn from the seed)"
+    arms = "both (one knife each; the left knife chops first)"
     templates = (
         "chop the board with both knives {count} in total, taking turns",
         "pick up the two knives and chop {count} altogether, alternating hands",
@@ -77,6 +77,13 @@ class DualKnifeChopping(CyclicTask):
                           "at rest, both arms are still and both grippers are above the knives")
 
     def sample_layout(self, rng: np.random.Generator) -> None:
+        # The left knife always chops first. Drawn from the seed (as the base class draws the working arm),
+        # which knife starts was a coin toss nothing in the observation shows (the two knives' layouts are
+        # mirror images, and only one of five instructions names it): a regression policy trained on those
+        # demonstrations averages the two choices, both knives come down halfway, and the bench's policy
+        # made one stroke too few in 20 of 48 episodes, its missed strokes shallow dips. The seed's draw is
+        # still made (in `CyclicTask.__init__`), so every layout is the one the seed gave before.
+        self.side, self.sign, self.base_x = "left", 1.0, -ARM_X
         self.shapes = {side: KnifeShape.sample(rng) for side in ARMS}
         self.board_half = np.array([rng.uniform(0.17, 0.19), rng.uniform(0.065, 0.08), BOARD_HALF_Z])
         self.board_xy = np.array([rng.uniform(-0.02, 0.02), rng.uniform(-0.02, 0.01)])
