@@ -79,10 +79,10 @@ class DualKnifeChopping(CyclicTask):
     def sample_layout(self, rng: np.random.Generator) -> None:
         # The left knife always chops first. Drawn from the seed (as the base class draws the working arm),
         # which knife starts was a coin toss nothing in the observation shows (the two knives' layouts are
-        # mirror images, and only one of five instructions names it): a regression policy trained on those
-        # demonstrations averages the two choices, both knives come down halfway, and the bench's policy
-        # made one stroke too few in 20 of 48 episodes, its missed strokes shallow dips. The seed's draw is
-        # still made (in `CyclicTask.__init__`), so every layout is the one the seed gave before.
+        # mirror images, and only one of five instructions names it), which a regression policy trained on
+        # those demonstrations can only average (the bench's policy made one stroke too few in 20 of 48
+        # episodes, its missed strokes shallow dips; docs/results_all_tasks.md). The seed's draw is still
+        # made (in `CyclicTask.__init__`), so every layout is the one the seed gave before.
         self.side, self.sign, self.base_x = "left", 1.0, -ARM_X
         self.shapes = {side: KnifeShape.sample(rng) for side in ARMS}
         self.board_half = np.array([rng.uniform(0.17, 0.19), rng.uniform(0.065, 0.08), BOARD_HALF_Z])
