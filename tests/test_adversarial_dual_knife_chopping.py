@@ -167,3 +167,14 @@ def test_the_expert_deepens_strokes_of_a_knife_that_pitched_in_the_grasp(monkeyp
                                env.spec.max_episode_steps, HOLD_STEPS, record=False)
     strokes = env.unwrapped.cyclic_task.extra_details()["strokes_left"]
     assert (reason, strokes) == ((None, 4) if reaim else ("counted 5 cycles, commanded 8", 1))
+
+
+def test_the_left_knife_always_chops_first():
+    """Which knife starts is not drawn from the seed (nothing observable would show it): on every seed the
+    expert's first counted stroke is the left knife's."""
+    for seed in range(4):
+        env, t, wps = episode_setup(TASK, seed, 3)
+        play(env, t.expert_segments(wps, 3))
+        first = min(t.counters, key=lambda side: t.counters[side].onsets[0])
+        strokes = {side: len(c.onsets) for side, c in t.counters.items()}
+        assert (t.side, first, strokes["left"], strokes["right"]) == ("left", "left", 2, 1)
