@@ -42,7 +42,7 @@ def _poses(t, flask_q, grip=0.0):
 
 
 def drops(t, wps, n, offset_xy=None):
-    """The dropper's dips, n of them, with the flask held on the table; `offset_xy` (m) moves the
+    """The dropper's dips, n of them, into the flask standing on the table; `offset_xy` (m) moves the
     hover and dip points sideways by re-solving them."""
     w = dict(wps[t.dropper_side])
     if offset_xy is not None:
@@ -59,9 +59,9 @@ def drops(t, wps, n, offset_xy=None):
 
 
 def _both(t, wps, dropper_q):
-    flask = (wps[t.side]["grasp"], 0.0)
+    """The dropper arm at `dropper_q`, holding the dropper; the flask arm waits at home (as the expert's)."""
     dropper = (dropper_q, 0.0)
-    return t.arms_target(flask, dropper) if t.side == "left" else t.arms_target(dropper, flask)
+    return t.arms_target(None, dropper) if t.side == "left" else t.arms_target(dropper, None)
 
 
 def with_drops(segs, new_drops):
@@ -152,8 +152,8 @@ def test_standing_still_counts_nothing():
 
 @pytest.mark.parametrize("reaim", [True, False])
 def test_the_expert_aims_its_dips_at_where_the_mouth_is(monkeypatch, reaim):
-    """The flask slid 1.5 cm along its clamp after the expert planned (its arm still grasps the tab, further
-    in): the re-aimed dips follow the mouth and add the three drops; the plan's own points (re-aiming off)
+    """The flask slid 1.5 cm along its clamp after the expert planned (its arm grasps the tab further in,
+    after the drops): the re-aimed dips follow the mouth and add the three drops; the plan's own points (re-aiming off)
     dip 1.5 cm away from it, beyond the mouth's 1.2 cm radius, and add none."""
     from gym_cyclemanip.tasks import chemical_mixing
 

@@ -278,11 +278,12 @@ class ChemicalMixing(CyclicTask):
             wps[self.dropper_side]["approach"] = wps[self.dropper_side]["hover"]
         return wps
 
-    def _target(self, wps, flask_key: str, flask_grip: float, dropper_key: str | None,
+    def _target(self, wps, flask_key: str | None, flask_grip: float, dropper_key: str | None,
                 dropper_grip: float, reaim: bool = False) -> np.ndarray:
+        """Both arms' target; an arm whose key is None waits at home, open."""
         dropper_q = None if dropper_key is None else (
             self._reaimed_dropper_q(wps, dropper_key) if reaim else wps[self.dropper_side][dropper_key])
-        poses = {self.side: (wps[self.side][flask_key], flask_grip),
+        poses = {self.side: None if flask_key is None else (wps[self.side][flask_key], flask_grip),
                  self.dropper_side: None if dropper_q is None else (dropper_q, dropper_grip)}
         return self.arms_target(poses["left"], poses["right"])
 
@@ -313,22 +314,26 @@ class ChemicalMixing(CyclicTask):
             return self._target(wps, flask_key, flask_grip, dropper_key, dropper_grip)
 
         def aimed(dropper_key):  # the dropper over the mouth: re-aimed when the segment starts
-            return lambda: self._target(wps, "grasp", closed, dropper_key, closed, reaim=True)
+            return lambda: self._target(wps, None, open_, dropper_key, closed, reaim=True)
 
-        segs = [Segment(q("pre", "pre", open_, open_), 24, "reach"),
-                Segment(q("grasp", "grasp", open_, open_), 12, "descend"),
-                Segment(q("grasp", "grasp"), 10, "grasp"),
-                Segment(q("grasp", "lift"), 12, "take dropper"),
+        # The flask stands free on the table while the drops go in; the flask arm waits at home and
+        # grasps the clamp only once the dropper is on its way back. Held during the drops (as first
+        # built), a policy's flask arm drifted 2-3 cm while the other arm took the dropper and dragged
+        # the flask 1-6 cm off where the dips went (traced on unseen seeds: 12.5% success).
+        segs = [Segment(q(None, "pre", open_, open_), 24, "reach"),
+                Segment(q(None, "grasp", open_, open_), 12, "descend"),
+                Segment(q(None, "grasp", open_, closed), 10, "grasp"),
+                Segment(q(None, "lift", open_, closed), 12, "take dropper"),
                 Segment(aimed("approach"), 14, "carry dropper"),
                 Segment(aimed("hover"), 6, "carry dropper")]
         for k in range(DROPS):
             segs += [Segment(aimed("dip"), 5, f"drop {k + 1}"),
                      Segment(aimed("dip"), DIP_DWELL, f"drop {k + 1}"),
                      Segment(aimed("hover"), 5, f"drop {k + 1}")]
-        segs += [Segment(q("grasp", "lift"), 16, "return dropper"),
-                 Segment(q("grasp", "grasp"), 14, "stand dropper"),
-                 Segment(q("grasp", "grasp", closed, open_), 8, "release dropper"),
-                 Segment(q("grasp", "pre", closed, open_), WITHDRAW_STEPS, "withdraw"),
+        segs += [Segment(q("pre", "lift", open_, closed), 20, "return dropper"),
+                 Segment(q("pre", "grasp", open_, closed), 14, "stand dropper"),
+                 Segment(q("grasp", "grasp", open_, open_), 12, "release dropper"),
+                 Segment(q("grasp", "pre", closed, open_), WITHDRAW_STEPS, "grasp flask"),
                  Segment(q("lift", None), 16, "lift flask")]  # the dropper arm goes home meanwhile
         for k in range(target_cycles):
             segs.append(Segment(q("swing", None), HALF_SHAKE_STEPS, f"shake {k + 1}"))
