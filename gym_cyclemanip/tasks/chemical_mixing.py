@@ -1,6 +1,6 @@
-"""Chemical mixing: one arm holds a flask by its clamp, the other takes a dropper out of its stand, adds
-DROPS drops to the flask and puts the dropper back; then the flask arm lifts the flask, shakes it N times,
-sets it back down, and both arms withdraw.
+"""Chemical mixing: one arm takes a dropper out of its stand, adds DROPS drops to the flask standing on
+the table and puts the dropper back; meanwhile the other arm comes to grasp the flask by its clamp, lifts
+it, shakes it N times, sets it back down, and both arms withdraw.
 
 The flask is held by a clamp tab on its neck (fingers across the tab, palm outside the flask), which
 leaves its mouth open from above for the dropper.
@@ -89,7 +89,8 @@ class ChemicalMixing(CyclicTask):
     object_body = "flask"
     extra_held_bodies = ("dropper",)
     bimanual = True
-    arms = "both (one holds the flask and shakes it, the other adds the drops; which is which from the seed)"
+    arms = ("both (one adds the drops to the flask standing on the table, the other then grasps the flask and "
+            "shakes it; which is which from the seed)")
     templates = (
         "add three drops to the flask with the dropper, then shake the flask {count}",
         "use the dropper to put three drops in the flask and shake it {count}",
