@@ -1,5 +1,6 @@
-"""Egg beating: one arm holds a bowl steady on the table by its handle, the other picks up a whisk, circles
-it inside the bowl N times, stands it back where it was, and both arms withdraw.
+"""Egg beating: one arm holds a bowl steady on the table by its handle, the other picks up a whisk out of
+its holder (a ring fixed on the table), circles it inside the bowl N times, stands it back in the holder,
+and both arms withdraw.
 
 One cycle is one revolution of the whisk head around the bowl's axis. It is counted from the poses
 alone: the head's angle around the bowl's vertical axis (bowl centre to head centre, in the table
@@ -54,6 +55,15 @@ MAX_TILT_UPRIGHT = np.deg2rad(15)
 # less friction to drag its top along with the jittering pads) and then opened in one jump, which leaves
 # the handle at once and swings back no closer than ~13 mm of it: > 10 degrees in 4 of 48, 1 fell (7 mrad,
 # same seeds).
+# The whisk's holder: a tall ring around its head, fixed on the table. Standing free on its head, the whisk
+# fell over whenever a policy's gripper brushed it a few mm off the expert's path (traced on unseen seeds: the
+# largest single failure at 16.7% success). A ring leans it at most ~HOLDER_CLEAR / HOLDER_HEIGHT (9 degrees,
+# inside the end condition's 15); with 4 mm of clearance (2.5 cm tall) the noise-injected expert put the
+# whisk down on the ring's top in most attempts at 0.01 rad (it fell off), so the gap is wide and the ring tall.
+HOLDER_CLEAR = 0.008  # gap between the head and the ring
+HOLDER_HEIGHT = 0.05  # the head's bottom is carried 1.5-2.5 cm above it
+HOLDER_WALL = 0.002  # half-thickness of the ring's boxes
+HOLDER_SEGMENTS = 12
 LOOSEN_GRIP = 0.006  # finger travel target while easing off (the pads touch the handle at 0.009)
 LOOSEN_STEPS = 2
 
@@ -94,7 +104,9 @@ class EggBeating(CyclicTask):
         to_bowl_arm = 1.0 if self.bowl_side == "right" else -1.0  # +x toward the bowl arm's base
         self.bowl_radius = float(rng.uniform(0.062, 0.07))  # inside of the wall
         self.bowl_height = float(rng.uniform(0.045, 0.055))
-        self.bowl_mass = float(rng.uniform(0.12, 0.2))
+        # A bowl with the eggs in it: at 0.12-0.2 kg, a policy's bowl arm pressing a few mm too low on the
+        # handle tipped it 31 degrees (its rim up 3-4 cm), which the expert's never did.
+        self.bowl_mass = float(rng.uniform(0.3, 0.45))
         self.bowl_xy = np.array([to_bowl_arm * rng.uniform(0.0, 0.05), rng.uniform(-0.1, -0.04)])
         self.bowl_yaw = float(rng.uniform(-np.pi, np.pi))
         self.head_radius = float(rng.uniform(0.012, 0.015))
@@ -137,6 +149,15 @@ class EggBeating(CyclicTask):
                       quat=_yaw_quat(a), size=[TAB_LEN / 2, TAB_HALF_W, TAB_HALF_T], mass=0.02,
                       rgba=[0.3, 0.5, 0.7, 1], friction=[1.5, 0.02, 0.001], condim=4,
                       contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+        holder = spec.worldbody.add_body(name="whisk_holder", pos=[*self.whisk_xy, TABLE_Z])
+        ring_r = self.head_radius + HOLDER_CLEAR + HOLDER_WALL
+        for k in range(HOLDER_SEGMENTS):
+            ang = 2 * np.pi * k / HOLDER_SEGMENTS
+            holder.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX,
+                            pos=[ring_r * np.cos(ang), ring_r * np.sin(ang), HOLDER_HEIGHT / 2],
+                            quat=_yaw_quat(ang),
+                            size=[HOLDER_WALL, ring_r * np.tan(np.pi / HOLDER_SEGMENTS) + 0.001, HOLDER_HEIGHT / 2],
+                            rgba=[0.35, 0.3, 0.25, 1], contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
         whisk = spec.worldbody.add_body(name="whisk", pos=[0, 0, 1])
         whisk.add_freejoint(name="whisk_free")
         # Body origin at the bottom of the head; the whisk stands on its head.
