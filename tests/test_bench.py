@@ -186,6 +186,23 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     third = subprocess.run([str(BIN / "cyclemanip"), "bench", "--tasks", "bottle_shaking", "--preset", "cpu",
                             "--out", str(out)], capture_output=True, text=True)
     assert third.returncode != 0 and "other settings" in third.stderr
+    # A per_task change (one task's own data or steps) is accepted where that task has nothing in the folder
+    # yet, and refused, naming the task and its folders, where it has: as if this folder's bottle shaking had
+    # been made with 3 demonstrations and a roller-rolling change were made since (roller has no folders).
+    made_with = json.loads((out / "settings.json").read_text())
+    made_with["settings"]["per_task"] = {**made_with["settings"]["per_task"], "roller_rolling": {"demos": 5}}
+    (out / "settings.json").write_text(json.dumps(made_with))
+    accepted = bench(out)
+    assert accepted.returncode == 0, accepted.stderr[-3000:]
+    assert "[bench] training" not in accepted.stdout and "[bench] generating" not in accepted.stdout
+    as_run = (out / "settings.json").read_text()
+    made_with["settings"]["per_task"]["bottle_shaking"] = {"demos": 3}
+    (out / "settings.json").write_text(json.dumps(made_with))
+    fourth = bench(out)
+    assert fourth.returncode != 0 and "holds bottle_shaking made with other per-task settings" in fourth.stderr
+    assert "datasets/bottle_shaking" in fourth.stderr and "train/bottle_shaking" in fourth.stderr
+    assert json.loads((out / "settings.json").read_text()) == made_with  # nothing was changed
+    (out / "settings.json").write_text(as_run)
 
     # `cyclemanip export`: the final checkpoint, executed as validated, its weights in float16, loadable
     shipped = tmp_path / "shipped" / "bottle_shaking"

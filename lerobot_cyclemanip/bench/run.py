@@ -53,6 +53,47 @@ def measure_efficiency(out: Path, jobs: list[tuple[str, str]], ckpts: dict, root
     return efficiency
 
 
+# Where a task's datasets, trainings and evaluations live in a bench folder (out/<kind>/<task>).
+TASK_FOLDERS = ("datasets", "train", "validation", "eval", "eval_as_trained")
+
+
+def refuse_other_settings(out: Path, preset_name: str, preset: Preset) -> None:
+    """Refuse a bench folder made with other settings than `preset`'s (nothing in it is touched).
+
+    What datasets and trainings depend on must match; evaluation-only settings may differ (each evaluation
+    records what it ran with). A change of the preset's `per_task` (one task's demonstrations, noise or steps)
+    is accepted where that task has nothing in the folder yet, so one task's data can be changed without
+    redoing the others: its old folders are moved aside first, and the refusal says which."""
+    previous = out / "settings.json"
+    if not previous.exists():
+        return
+    old = json.loads(previous.read_text())
+    # a field added since that folder was made has its default there
+    defaults = asdict(Preset(demos=0, steps=0, batch_size=0, eval_episodes=0))
+    old_settings = {**defaults, **old["settings"]}
+
+    def trained(s: dict) -> dict:  # what datasets and trainings depend on; per_task is checked task by task
+        return {k: v for k, v in s.items() if k not in EVAL_ONLY and k != "per_task"}
+
+    if (old["preset"], trained(old_settings)) != (preset_name, trained(asdict(preset))):
+        raise SystemExit(f"error: {out} holds a bench with other settings (preset {old['preset']!r}); "
+                         "use a new --out folder (nothing was changed)")
+    before, now = old_settings["per_task"], preset.per_task
+    changed = sorted(t for t in {*before, *now} if before.get(t) != now.get(t))
+    found = {t: [str(p.relative_to(out)) for p in (*(out / kind / name for kind in TASK_FOLDERS
+                                                     for name in (t, f"{t}.partial")),
+                                                   *out.glob(f"{EXTRAPOLATE_DIR}/*/{t}")) if p.exists()]
+             for t in changed}
+    made = [t for t in changed if found[t]]
+    if made:
+        where = ", ".join(p for t in made for p in found[t])
+        raise SystemExit(f"error: {out} holds {', '.join(made)} made with other per-task settings (the preset's "
+                         f"per_task was {json.dumps({t: before.get(t, {}) for t in made})}, now "
+                         f"{json.dumps({t: now.get(t, {}) for t in made})}); move {where} aside to redo "
+                         f"{'it' if len(made) == 1 else 'them'} with these, or use a new --out folder "
+                         "(nothing was changed)")
+
+
 def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path, device: str = "cpu",
               extrapolate: str | None = None) -> list[dict]:
     from gym_cyclemanip.tasks import TASKS
@@ -83,19 +124,8 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
                 "flags": {m: method_flags(m, preset) for m in methods},
                 "machine": {"date": time.strftime("%Y-%m-%d %H:%M"), "cpus": os.cpu_count(),
                             "platform": platform.platform(), "python": platform.python_version()}}
+    refuse_other_settings(out, preset_name, preset)
     previous = out / "settings.json"
-    if previous.exists():
-        old = json.loads(previous.read_text())
-
-        # a field added since that folder was made has its default there
-        defaults = asdict(Preset(demos=0, steps=0, batch_size=0, eval_episodes=0))
-
-        def trained(s: dict) -> dict:  # what datasets and trainings depend on; evaluations record their own
-            return {k: v for k, v in {**defaults, **s}.items() if k not in EVAL_ONLY}
-
-        if (old["preset"], trained(old["settings"])) != (preset_name, trained(settings["settings"])):
-            raise SystemExit(f"error: {out} holds a bench with other settings (preset {old['preset']!r}); "
-                             "use a new --out folder (nothing was changed)")
     previous.write_text(json.dumps(settings, indent=2))
     invocation = Invocation(out)  # from here on, this invocation's time counts even if it is cut off
     started = invocation.started
