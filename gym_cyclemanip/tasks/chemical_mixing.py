@@ -128,22 +128,26 @@ class ChemicalMixing(CyclicTask):
     def add_objects(self, spec: mujoco.MjSpec) -> None:
         flask = spec.worldbody.add_body(name="flask", pos=[0, 0, 1])
         flask.add_freejoint(name="flask_free")
-        # Body origin at the bottom centre; body, neck and the clamp tab are one rigid body.
+        # Body origin at the mouth (the top of the neck, on its axis), +x along the clamp tab: the flask's pose
+        # in environment_state then says where the dips go and where the tab is, whatever the seed drew for
+        # its height and the tab's direction. (With the origin at the bottom and the tab at a random angle in
+        # an unrotated frame, neither was observable: a state policy could only aim at their average, the
+        # mouth +-7.5 mm in height against a 6 mm margin, the tab grasp +-2.3 cm sideways.)
+        # Body, neck and the clamp tab are one rigid body.
+        bottom = -(self.body_height + NECK_LEN)
         glass = dict(friction=[1.0, 0.005, 0.0001], condim=4, contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
-        flask.add_geom(name="flask_body", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[0, 0, self.body_height / 2],
+        flask.add_geom(name="flask_body", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[0, 0, bottom + self.body_height / 2],
                        size=[self.body_radius, self.body_height / 2, 0], mass=self.flask_mass * 0.75,
                        rgba=[0.7, 0.85, 0.95, 1], **glass)
         flask.add_geom(name="flask_neck", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                       pos=[0, 0, self.body_height + NECK_LEN / 2], size=[NECK_RADIUS, NECK_LEN / 2, 0],
+                       pos=[0, 0, -NECK_LEN / 2], size=[NECK_RADIUS, NECK_LEN / 2, 0],
                        mass=self.flask_mass * 0.15, rgba=[0.7, 0.85, 0.95, 1], **glass)
         flask.add_geom(name="flask_liquid", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                       pos=[0, 0, self.body_height * 0.35], size=[self.body_radius * 1.01, self.body_height * 0.3, 0],
+                       pos=[0, 0, bottom + self.body_height * 0.35], size=[self.body_radius * 1.01, self.body_height * 0.3, 0],
                        rgba=[0.3, 0.7, 0.4, 1], contype=0, conaffinity=0, mass=0.001)  # visual only
-        a = self.tab_angle
         r_tab = NECK_RADIUS + TAB_LEN / 2 - 0.001
-        tab_z = self.body_height + NECK_LEN / 2
         flask.add_geom(name="flask_clamp", type=mujoco.mjtGeom.mjGEOM_BOX,
-                       pos=[r_tab * np.cos(a), r_tab * np.sin(a), tab_z], quat=_yaw_quat(a),
+                       pos=[r_tab, 0, -NECK_LEN / 2],
                        size=[TAB_LEN / 2, TAB_HALF_W, TAB_HALF_T], mass=self.flask_mass * 0.1,
                        rgba=[0.25, 0.25, 0.3, 1], friction=[1.5, 0.02, 0.001], condim=4,
                        contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
@@ -171,10 +175,11 @@ class ChemicalMixing(CyclicTask):
 
     def place_objects(self) -> None:
         m, d = self.wc.model, self.wc.data
-        for joint, xy in (("flask_free", self.flask_xy), ("dropper_free", self.stand_xy)):
+        for joint, xy, z, yaw in (("flask_free", self.flask_xy, self.mouth_z_rest, self.tab_angle),
+                                  ("dropper_free", self.stand_xy, TABLE_Z, 0.0)):
             adr = m.jnt_qposadr[m.joint(joint).id]
-            d.qpos[adr:adr + 3] = [*xy, TABLE_Z]
-            d.qpos[adr + 3:adr + 7] = [1, 0, 0, 0]
+            d.qpos[adr:adr + 3] = [*xy, z]
+            d.qpos[adr + 3:adr + 7] = _yaw_quat(yaw)
         self.dropper_id = m.body("dropper").id
         self.shakes = HeldTiltShakes()
         self.drop_steps: list[int] = []
@@ -184,8 +189,7 @@ class ChemicalMixing(CyclicTask):
     def tip_above_mouth(self) -> tuple[float, float]:
         """Dropper tip's height above the flask's mouth, and its horizontal distance from the mouth."""
         d = self.wc.data
-        rot = d.xmat[self.object_id].reshape(3, 3)
-        mouth = d.xpos[self.object_id] + rot[:, 2] * (self.body_height + NECK_LEN)
+        mouth = d.xpos[self.object_id]  # the flask's origin
         tip = d.xpos[self.dropper_id]
         return float(tip[2] - mouth[2]), float(np.linalg.norm(tip[:2] - mouth[:2]))
 
@@ -302,7 +306,7 @@ class ChemicalMixing(CyclicTask):
         if not self.extra_monitors[0].held:
             return planned
         d = self.wc.data
-        mouth = d.xpos[self.object_id] + d.xmat[self.object_id].reshape(3, 3)[:, 2] * (self.body_height + NECK_LEN)
+        mouth = d.xpos[self.object_id].copy()  # the flask's origin
         held = self.wc.tcp(side) - d.xpos[self.dropper_id]
         shift = (mouth - self._planned_mouth) + (held - self._planned_held)
         shift *= min(1.0, MAX_REAIM / max(float(np.linalg.norm(shift)), 1e-9))

@@ -33,9 +33,17 @@ GRASP_BELOW_TOP = 0.03  # the whisk is held this far below the top of its handle
 TAB_LEN = 0.06  # the bowl's handle: a flat tab sticking out of the wall at rim height, gripped across
 TAB_HALF_W = 0.011
 TAB_HALF_T = 0.006
-TAB_BELOW_RIM = 0.012  # the tab's centre line is this far below the rim
+# Where the expert's hands go is fixed by what environment_state shows (the bowl's and the whisk's poses), not
+# by the seed's unobserved sizes: a state policy can only aim at their average. So the handle sits at a fixed
+# height above the bowl's floor (its origin) along the bowl's +x, and it is grasped at a fixed distance from
+# the bowl's axis; the whisk has a fixed total height, its grasp a fixed height above its origin. (Before,
+# the handle's direction was drawn apart from the bowl's yaw, +-25 degrees that nothing showed, 4.7 cm at
+# the grasp, and its height and the whisk's grasp height varied +-5 and +-15 mm unobserved.)
+TAB_HEIGHT = 0.035  # the tab's centre line above the bowl's floor (1.0-2.0 cm below the rim)
 TAB_GRASP_ABOVE = 0.006  # the bowl arm's tcp sits this far above the tab's centre line
-TAB_GRASP_OUT = 0.035  # ...and this far out from the wall (its palm then stays outside the bowl)
+TAB_GRASP_R = 0.107  # ...grasped this far from the bowl's axis: 3.1-3.9 cm out from the wall (the palm
+#                       stays outside the bowl)
+WHISK_HEIGHT = 0.15
 STIR_CLEARANCE = 0.01  # the head's bottom stays this far above the bowl's floor while stirring
 RIM_CLEARANCE = 0.02  # ...and this far above the rim when carried in and out
 STIR_RADIUS = 0.028  # the expert circles the head this far from the bowl's axis
@@ -108,14 +116,18 @@ class EggBeating(CyclicTask):
         # handle tipped it 31 degrees (its rim up 3-4 cm), which the expert's never did.
         self.bowl_mass = float(rng.uniform(0.3, 0.45))
         self.bowl_xy = np.array([to_bowl_arm * rng.uniform(0.0, 0.05), rng.uniform(-0.1, -0.04)])
-        self.bowl_yaw = float(rng.uniform(-np.pi, np.pi))
+        rng.uniform(-np.pi, np.pi)  # was the bowl's yaw, now the handle's (grip_angle): the draw is kept
         self.head_radius = float(rng.uniform(0.012, 0.015))
         self.head_len = float(rng.uniform(0.045, 0.055))
-        self.handle_len = float(rng.uniform(0.09, 0.11))
+        rng.uniform(0.09, 0.11)  # was the handle's length, now WHISK_HEIGHT - head_len
+        self.handle_len = WHISK_HEIGHT - self.head_len
         self.whisk_xy = np.array([self.base_x + self.sign * rng.uniform(0.0, 0.06), rng.uniform(-0.17, -0.11)])
         # The handle points toward the bowl arm's side, within +-25 degrees of straight at its base.
         self.grip_angle = float((0.0 if to_bowl_arm > 0 else np.pi) + rng.uniform(-0.45, 0.45))
-        self.stir_start = float(rng.uniform(-np.pi, np.pi))  # where on its circle the head goes in
+        rng.uniform(-np.pi, np.pi)  # was where on its circle the head goes in, drawn and unobserved
+        # The head goes in on the whisk's side of the bowl.
+        self.stir_start = float(np.arctan2(*(self.whisk_xy - self.bowl_xy)[::-1]))
+        self.bowl_yaw = self.grip_angle  # the handle along the bowl's +x
 
     @property
     def whisk_height(self) -> float:
@@ -142,11 +154,9 @@ class EggBeating(CyclicTask):
                           mass=self.bowl_mass * 0.6 / WALL_SEGMENTS, rgba=[0.92, 0.9, 0.82, 1],
                           friction=[1.5, 0.02, 0.001], condim=4, contype=WORLD_CONTYPE,
                           conaffinity=WORLD_CONAFFINITY)
-        a = self.grip_angle - self.bowl_yaw  # the handle in the bowl's frame
         r_tab = self.bowl_radius + WALL_THICK + TAB_LEN / 2 - 0.001
         bowl.add_geom(name="bowl_handle", type=mujoco.mjtGeom.mjGEOM_BOX,
-                      pos=[r_tab * np.cos(a), r_tab * np.sin(a), self.bowl_height - TAB_BELOW_RIM],
-                      quat=_yaw_quat(a), size=[TAB_LEN / 2, TAB_HALF_W, TAB_HALF_T], mass=0.02,
+                      pos=[r_tab, 0, TAB_HEIGHT], size=[TAB_LEN / 2, TAB_HALF_W, TAB_HALF_T], mass=0.02,
                       rgba=[0.3, 0.5, 0.7, 1], friction=[1.5, 0.02, 0.001], condim=4,
                       contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
         holder = spec.worldbody.add_body(name="whisk_holder", pos=[*self.whisk_xy, TABLE_Z])
@@ -233,8 +243,7 @@ class EggBeating(CyclicTask):
         """Bowl arm: "pre", "grasp" on the handle. Whisk arm: "pre", "grasp", "lift", "above" (over the
         bowl at the circle's start), "c0".."c11" (the circle at stirring depth)."""
         u = np.array([np.cos(self.grip_angle), np.sin(self.grip_angle)])
-        tab_xy = self.bowl_xy + (self.bowl_radius + WALL_THICK + TAB_GRASP_OUT) * u
-        tab = np.array([*tab_xy, TABLE_Z + self.bowl_height - TAB_BELOW_RIM + TAB_GRASP_ABOVE])
+        tab = np.array([*(self.bowl_xy + TAB_GRASP_R * u), TABLE_Z + TAB_HEIGHT + TAB_GRASP_ABOVE])
         # Fingers close across the handle (perpendicular to u); both yaws of the symmetric gripper.
         yaw = self.grip_angle + np.pi / 2
         wps = {self.bowl_side: self.solve_first_reachable(
