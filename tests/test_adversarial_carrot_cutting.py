@@ -166,7 +166,7 @@ def test_the_holder_never_letting_go_is_not_the_end(seed):
 def test_the_expert_aims_each_cut_at_the_carrot_whatever_the_knife_pitch(monkeypatch, reaim):
     """Under 0.01 rad of joint noise the knife pitches in the grasp and the blade's middle, the part over the
     carrot, rides higher than its lowest point: cuts whose depth is measured at the middle when each starts
-    count all eight; aimed once at reset (re-aiming off), three of them stop short of the carrot."""
+    count all eight; aimed once at reset (re-aiming off), five of them stop short of the carrot."""
     import gymnasium as gym
 
     from gym_cyclemanip import gym_id
@@ -176,6 +176,6 @@ def test_the_expert_aims_each_cut_at_the_carrot_whatever_the_knife_pitch(monkeyp
     if not reaim:
         monkeypatch.setattr(knife, "MAX_REAIM", 0.0)
     env = gym.make(gym_id("carrot_cutting"), obs_type="state")
-    _, _, _, reason = _attempt(env.unwrapped, episode_seed(0, 1013, 0), 8, NoiseSpec(0.01, 0.9),
+    _, _, _, reason = _attempt(env.unwrapped, episode_seed(0, 1003, 0), 8, NoiseSpec(0.01, 0.9),
                                env.spec.max_episode_steps, HOLD_STEPS, record=False)
-    assert reason == (None if reaim else "counted 5 cycles, commanded 8")
+    assert reason == (None if reaim else "counted 3 cycles, commanded 8")

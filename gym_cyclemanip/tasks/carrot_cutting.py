@@ -50,7 +50,11 @@ from gym_cyclemanip.tasks.knife import (
 
 BOARD_HALF = (0.15, 0.06, 0.01)
 CUT_LIFT = 0.05  # the blade's edge rises this far above the carrot between cuts
-CUT_PRESS = 0.004
+CUT_PRESS = 0.008  # the expert's blade target lies this far "into" the carrot; at 4 mm the bench's policy
+#                   made first cuts that stopped at the carrot's top (0.2-0.4 mm below it, no contact), as
+#                   dual-knife chopping's did on the board at 4 mm
+CUT_HOLD_STEPS = 2  # ...held there 0.1 s: a cut that stays down a moment is a target the policy reaches, where
+#                     one that turns straight back is rounded off short of it (dual-knife chopping's lesson)
 CUT_STEP = 0.01  # the knife moves this far along the carrot between cuts
 FIRST_CUT = 0.02  # the first cut is this far from the carrot's tip
 MAX_CUTS = 8  # the expert plans this many cut positions (N = 1..8)
@@ -69,7 +73,7 @@ def _other(side: str) -> str:
 class CarrotCutting(CyclicTask):
     name = "carrot_cutting"
     gym_id = "CarrotCutting-v0"
-    max_episode_steps = 460  # 1.5 x the expert's 306 steps at N = 8 (measured: 180 at N = 1, +18 per cut)
+    max_episode_steps = 460  # 1.38 x the expert's 333 steps at N = 8 (measured: 193 at N = 1, +20 per cut)
     max_cycles = MAX_CUTS
     max_cycles_reason = f"the carrot has room for {MAX_CUTS} cuts {CUT_STEP * 100:g} cm apart"
     object_body = "knife"
@@ -252,6 +256,7 @@ class CarrotCutting(CyclicTask):
                                                Segment(knife_at("up0"), 24, "carry")]
         for k in range(target_cycles):
             segs.append(Segment(aimed_cut(k), HALF_CUT_STEPS, f"cut {k + 1}"))
+            segs.append(Segment(aimed_cut(k), CUT_HOLD_STEPS, f"cut {k + 1}"))
             segs.append(Segment(knife_at(f"up{k}"), HALF_CUT_STEPS, f"cut {k + 1}", ends_cycle=True))
             if k + 1 < target_cycles:
                 segs.append(Segment(knife_at(f"up{k + 1}"), SHIFT_STEPS, f"move {k + 1}"))
