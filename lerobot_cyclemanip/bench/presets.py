@@ -201,8 +201,12 @@ PRESETS = {
     # 0.005. The other four keep 0.02 (3-11 of 16 at N = 8).
     "cpu": Preset(demos=480, steps=CPU_STEPS, batch_size=64, eval_episodes=48, eval_batch=8, save_freq=3500,
                   state_only=True, noise=0.02, noise_fraction=0.5, parallel=2, threads=1,
+                  # egg beating and chemical mixing, at 44% and 52% on 480 demonstrations once their frames showed
+                  # where the hands go, fail at handling (a whisk slipping out, a bowl brushed, a dropper lost):
+                  # the precision more demonstrations buy (hammering: docs/results.md)
                   per_task={"carrot_cutting": {"noise": 0.005}, "dual_knife_chopping": {"noise": 0.01},
-                            "egg_beating": {"noise": 0.01}, "chemical_mixing": {"noise": 0.01}},
+                            "egg_beating": {"noise": 0.01, "demos": 960},
+                            "chemical_mixing": {"noise": 0.01, "demos": 960}},
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
                   ensemble_candidates=[0.01, -1.0], validation_episodes=16,
                   cyclemanip=["--policy.preset=cpu_state", f"--policy.scheduler_horizon_steps={2 * CPU_STEPS}",
