@@ -153,6 +153,22 @@ def test_lerobot_calibrate_then_gello_reads_piper_joints_and_the_cycle_key(tmp_p
         assert all(s.memory[64] == 0 for s in chain.servos.values())  # torque left off
 
 
+def test_a_status_packet_answered_late_is_asked_again_not_a_crash(tmp_path):
+    """On a busy host a write's status packet can arrive after its timeout, and the next read takes it for its
+    own answer; dynamixel_sdk then indexes past the packet's (empty) data. The leader asks again."""
+    with SimulatedDynamixelChain({i: "xl330-m288" for i in range(1, 8)}) as chain:
+        chain.move(7, 1500)
+        arm = Gello(GelloConfig(port=chain.port, id="late", calibration_dir=tmp_path, cycle_key=None,
+                                cycle_udp_port=None)).arm
+        arm.connect()
+        try:
+            for _ in range(3):
+                chain.answer_late(7)
+                assert arm.bus.read("Present_Position", "gripper", normalize=False) == 1500
+        finally:
+            arm.bus.disconnect(disable_torque=False)
+
+
 def test_missing_servo_is_a_clear_error(tmp_path):
     with SimulatedDynamixelChain({i: "xl330-m288" for i in range(1, 7)}) as chain:  # no trigger servo
         gello = Gello(GelloConfig(port=chain.port, id="x", calibration_dir=tmp_path, cycle_key=None,

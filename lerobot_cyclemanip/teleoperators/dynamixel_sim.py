@@ -94,6 +94,12 @@ class SimulatedDynamixelChain(PtyDevice):
     def __init__(self, servos: dict[int, str]):
         super().__init__("sim-dynamixel")
         self.servos = {i: Servo(i, model) for i, model in servos.items()}
+        self._late: list[bytes] = []
+
+    def answer_late(self, servo_id: int) -> None:
+        """The next reply is preceded by an empty status packet of `servo_id`, as a write's status answered
+        too late arrives (a busy USB adapter or host): the reader takes it for its own answer."""
+        self._late.append(self._status(self.servos[servo_id]))
 
     def move(self, servo_id: int, encoder: int) -> None:
         """Turn a servo's horn by hand to an absolute encoder position."""
@@ -101,7 +107,10 @@ class SimulatedDynamixelChain(PtyDevice):
 
     # ---- protocol ----------------------------------------------------------------------------
     def answer(self, buf: bytearray) -> list[bytes]:
-        return [reply for frame in self._frames(buf) for reply in self._handle(*frame)]
+        replies = [reply for frame in self._frames(buf) for reply in self._handle(*frame)]
+        if replies and self._late:
+            replies, self._late = [*self._late, *replies], []
+        return replies
 
     @staticmethod
     def _frames(buf: bytearray):

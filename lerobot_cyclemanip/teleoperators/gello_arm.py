@@ -44,7 +44,16 @@ class GelloArm:
             lost on the half-duplex bus, or answered a little late, must not end a calibration or a recording."""
 
             def _read(self, *args, num_retry: int = 0, **kwargs):
-                return super()._read(*args, num_retry=max(num_retry, BUS_RETRIES), **kwargs)
+                for attempt in range(BUS_RETRIES + 1):
+                    try:
+                        return super()._read(*args, num_retry=max(num_retry, BUS_RETRIES), **kwargs)
+                    except IndexError:
+                        # A status packet of the same servo answered late (an earlier write's, no data) was
+                        # taken as this read's answer, and dynamixel_sdk indexes past its data instead of
+                        # reporting an error: drop what is in the port and ask again.
+                        if attempt == BUS_RETRIES:
+                            raise
+                        self.port_handler.clearPort()
 
             def _write(self, *args, num_retry: int = 0, **kwargs):
                 return super()._write(*args, num_retry=max(num_retry, BUS_RETRIES), **kwargs)
