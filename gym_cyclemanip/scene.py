@@ -133,3 +133,17 @@ def add_free_box(spec: mujoco.MjSpec, name: str, half_size, mass: float, rgba, p
                   rgba=list(rgba), friction=list(friction), condim=4,
                   contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
     return body
+
+
+def add_ring_stand(spec: mujoco.MjSpec, name: str, xy, radius: float, height: float, segments: int,
+                   half_thickness: float = 0.002, rgba=(0.35, 0.3, 0.25, 1)) -> mujoco.MjsBody:
+    """A static ring of `segments` boxes on the table around `xy` (a dropper's or a whisk's stand): box centres
+    at `radius`, each `2 half_thickness` thick, slightly overlapping its neighbours, `height` tall."""
+    body = spec.worldbody.add_body(name=name, pos=[*xy, TABLE_Z])
+    half_w = radius * np.tan(np.pi / segments) + 0.001
+    for k in range(segments):
+        ang = 2 * np.pi * k / segments
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, pos=[radius * np.cos(ang), radius * np.sin(ang), height / 2],
+                      quat=[np.cos(ang / 2), 0, 0, np.sin(ang / 2)], size=[half_thickness, half_w, height / 2],
+                      rgba=list(rgba), contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+    return body

@@ -28,7 +28,7 @@ import numpy as np
 from gym_cyclemanip.expert import ExpertPlanningError, Segment
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import GRIPPER_MAX, WORLD_CONAFFINITY, WORLD_CONTYPE
-from gym_cyclemanip.scene import SUBSTEPS, TABLE_Z
+from gym_cyclemanip.scene import SUBSTEPS, TABLE_Z, add_ring_stand
 from gym_cyclemanip.tasks.base import WITHDRAW_STEPS, CyclicTask
 from gym_cyclemanip.tasks.bottle_shaking import HeldTiltShakes
 from gym_cyclemanip.workcell import home_joint_vector
@@ -153,14 +153,7 @@ class ChemicalMixing(CyclicTask):
                        contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
 
         # The dropper's stand: a fixed ring on the table (boxes around the tube, no joint).
-        stand = spec.worldbody.add_body(name="dropper_stand", pos=[*self.stand_xy, TABLE_Z])
-        ring_r = TUBE_RADIUS + STAND_CLEAR + 0.002
-        for k in range(8):
-            ang = 2 * np.pi * k / 8
-            stand.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX,
-                           pos=[ring_r * np.cos(ang), ring_r * np.sin(ang), STAND_HEIGHT / 2],
-                           quat=_yaw_quat(ang), size=[0.002, ring_r * np.tan(np.pi / 8) + 0.001, STAND_HEIGHT / 2],
-                           rgba=[0.35, 0.3, 0.25, 1], contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+        add_ring_stand(spec, "dropper_stand", self.stand_xy, TUBE_RADIUS + STAND_CLEAR + 0.002, STAND_HEIGHT, 8)
         dropper = spec.worldbody.add_body(name="dropper", pos=[0, 0, 1])
         dropper.add_freejoint(name="dropper_free")
         # Body origin at the tube's tip.

@@ -21,7 +21,7 @@ import numpy as np
 from gym_cyclemanip.expert import Segment
 from gym_cyclemanip.ik import top_down_rotation
 from gym_cyclemanip.piper import GRIPPER_MAX, WORLD_CONAFFINITY, WORLD_CONTYPE
-from gym_cyclemanip.scene import TABLE_Z
+from gym_cyclemanip.scene import TABLE_Z, add_ring_stand
 from gym_cyclemanip.tasks.base import WITHDRAW_STEPS, CyclicTask
 from gym_cyclemanip.workcell import home_joint_vector
 
@@ -159,15 +159,8 @@ class EggBeating(CyclicTask):
                       pos=[r_tab, 0, TAB_HEIGHT], size=[TAB_LEN / 2, TAB_HALF_W, TAB_HALF_T], mass=0.02,
                       rgba=[0.3, 0.5, 0.7, 1], friction=[1.5, 0.02, 0.001], condim=4,
                       contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
-        holder = spec.worldbody.add_body(name="whisk_holder", pos=[*self.whisk_xy, TABLE_Z])
-        ring_r = self.head_radius + HOLDER_CLEAR + HOLDER_WALL
-        for k in range(HOLDER_SEGMENTS):
-            ang = 2 * np.pi * k / HOLDER_SEGMENTS
-            holder.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX,
-                            pos=[ring_r * np.cos(ang), ring_r * np.sin(ang), HOLDER_HEIGHT / 2],
-                            quat=_yaw_quat(ang),
-                            size=[HOLDER_WALL, ring_r * np.tan(np.pi / HOLDER_SEGMENTS) + 0.001, HOLDER_HEIGHT / 2],
-                            rgba=[0.35, 0.3, 0.25, 1], contype=WORLD_CONTYPE, conaffinity=WORLD_CONAFFINITY)
+        add_ring_stand(spec, "whisk_holder", self.whisk_xy, self.head_radius + HOLDER_CLEAR + HOLDER_WALL,
+                       HOLDER_HEIGHT, HOLDER_SEGMENTS, HOLDER_WALL)
         whisk = spec.worldbody.add_body(name="whisk", pos=[0, 0, 1])
         whisk.add_freejoint(name="whisk_free")
         # Body origin at the bottom of the head; the whisk stands on its head.
