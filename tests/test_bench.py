@@ -351,8 +351,9 @@ def test_a_presets_per_task_changes_only_that_tasks_data_and_steps():
     # the cpu preset's four tasks whose noisy experts could not make eight cycles at 0.02 rad
     assert {t: PRESETS["cpu"].for_task(t).noise for t in ("block_hammering", "carrot_cutting", "egg_beating")} == {
         "block_hammering": 0.02, "carrot_cutting": 0.005, "egg_beating": 0.01}
-    # ...and the two whose policies' handling needed more demonstrations
-    assert {t: PRESETS["cpu"].for_task(t).demos for t in ("block_hammering", "egg_beating", "chemical_mixing")} == {
-        "block_hammering": 480, "egg_beating": 960, "chemical_mixing": 960}
+    # ...and the three whose policies' handling or counting needed more demonstrations
+    assert {t: PRESETS["cpu"].for_task(t).demos
+            for t in ("block_hammering", "egg_beating", "chemical_mixing", "carrot_cutting")} == {
+        "block_hammering": 480, "egg_beating": 960, "chemical_mixing": 960, "carrot_cutting": 960}
     with pytest.raises(ValueError, match=r"may only change demos, steps, noise, noise_fraction"):
         Preset(demos=1, steps=1, batch_size=1, eval_episodes=1, per_task={"bottle_shaking": {"batch_size": 8}})

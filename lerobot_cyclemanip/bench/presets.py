@@ -204,7 +204,8 @@ PRESETS = {
                   # egg beating and chemical mixing, at 44% and 52% on 480 demonstrations once their frames showed
                   # where the hands go, fail at handling (a whisk slipping out, a bowl brushed, a dropper lost):
                   # the precision more demonstrations buy (hammering: docs/results.md)
-                  per_task={"carrot_cutting": {"noise": 0.005}, "dual_knife_chopping": {"noise": 0.01},
+                  # carrot cutting, at 56% on 480 (its failures mostly a count off by one, both ways), the same
+                  per_task={"carrot_cutting": {"noise": 0.005, "demos": 960}, "dual_knife_chopping": {"noise": 0.01},
                             "egg_beating": {"noise": 0.01, "demos": 960},
                             "chemical_mixing": {"noise": 0.01, "demos": 960}},
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
