@@ -137,6 +137,12 @@ class CycleManipConfig(DiffusionConfig):
     point_mlp_dims: tuple[int, ...] = (64, 128, 256)  # the per-point MLP's widths (DP3's)
     point_norm: bool = True  # LayerNorm after each per-point layer (DP3's)
     lowdim_feature_dim: int = 64  # per-frame MLP output when the high-overhead key is a 1-D low-dim key
+    # m; set: the low-dim key's positions (the features named *_x, *_y, *_z, axes excepted) are divided by this one
+    # length instead of each by its own std. Where layouts mirror (a tool left or right of the bowl), a position's
+    # x spreads 5-15x wider than its y, so z-scoring each apart leaves a centimetre of x a fifth of a centimetre of
+    # y's input change; traced, the chemical-mixing policy's reach then fell 1-2 cm short of the dropper's x
+    # (toward the mean) while its y was right (docs/results_all_tasks.md).
+    lowdim_position_scale: float | None = None
     history_patch: int = 5  # frames per Transformer token (Conv1d kernel = stride)
     history_d_model: int = 64
     history_layers: int = 2

@@ -69,6 +69,19 @@ def _camera_size(dataset_meta) -> int | None:
     return int(shapes[0][0]) if shapes else None
 
 
+def position_dims(dataset_meta, key: str, dim: int) -> list[int]:
+    """Indices of `key`'s positions, by the names the dataset gives its values: those ending in _x, _y or _z
+    that are not a direction (`*_zaxis_x`)."""
+    names = (dataset_meta.features.get(key, {}).get("names") if dataset_meta is not None else None) or []
+    if isinstance(names, dict):  # LeRobot also writes {"axes": [...]} for some features
+        names = next(iter(names.values()), [])
+    if len(names) != dim:
+        raise ValueError(f"lowdim_position_scale needs the names of {key!r}'s {dim} values in the dataset's "
+                         f"info.json to find its positions, found {len(names)}; regenerate the dataset with "
+                         "`cyclemanip generate` or leave --policy.lowdim_position_scale unset")
+    return [i for i, n in enumerate(names) if n[-2:] in ("_x", "_y", "_z") and "axis" not in n]
+
+
 class CycleManipModel(nn.Module):
     """Encoders, fusion, progress head and the diffusion head; knows nothing about episodes."""
 
@@ -283,6 +296,9 @@ class CycleManipPolicy(PreTrainedPolicy):
             m.high_mean.copy_(torch.as_tensor(np.asarray(st["mean"]), dtype=torch.float32).reshape(-1))
             # a constant entry (a quaternion component that never changes) must not blow up
             m.high_std.copy_(torch.as_tensor(np.asarray(st["std"]), dtype=torch.float32).reshape(-1).clamp_min(1e-3))
+            if c.lowdim_position_scale is not None:
+                for i in position_dims(dataset_meta, c.high_overhead_key, m.high_std.shape[0]):
+                    m.high_std[i] = c.lowdim_position_scale
         elif not c.uses_image_history and not c.uses_lowdim_history and c.depth_key is not None \
                 and not (dataset_stats and c.high_overhead_key in dataset_stats):
             # clouds made from depth have no dataset statistics: the crop box bounds them

@@ -201,3 +201,24 @@ def test_lerobot_train_resume_then_lerobot_eval_on_state_observations(dataset, t
     metrics = json.loads((ev / "cycle_metrics.json").read_text())
     assert metrics["overall"]["episodes"] == 2 and sorted(metrics["per_n"]) == ["1", "2"]
     assert json.loads((ev / "eval_info.json").read_text())["overall"]["n_episodes"] == 2
+
+
+def test_lowdim_position_scale_divides_every_position_by_one_length(dataset):
+    """`--policy.lowdim_position_scale`: the object state's positions (by the dataset's value names) share one
+    scale, its directions and quaternions keep their own std; a dataset without names is a clear error."""
+    from types import SimpleNamespace
+
+    from lerobot_policy_cyclemanip.modeling_cyclemanip import position_dims
+
+    _, plain, _, _ = build(dataset)
+    ds, scaled, _, _ = build(dataset, lowdim_position_scale=0.03)
+    names = ds.meta.features["observation.environment_state"]["names"]
+    std, own = scaled.model.high_std.numpy(), plain.model.high_std.numpy()
+    for i, name in enumerate(names):
+        is_position = name[-2:] in ("_x", "_y", "_z") and "axis" not in name
+        assert std[i] == pytest.approx(0.03 if is_position else own[i]), name
+    assert {names[i] for i in position_dims(ds.meta, "observation.environment_state", len(names))} >= {
+        "bottle_x", "bottle_minus_left_tcp_z"}
+    meta = SimpleNamespace(features={"observation.environment_state": {"shape": [len(names)]}})
+    with pytest.raises(ValueError, match="needs the names of 'observation.environment_state'"):
+        position_dims(meta, "observation.environment_state", len(names))

@@ -205,9 +205,10 @@ PRESETS = {
                   # where the hands go, fail at handling (a whisk slipping out, a bowl brushed, a dropper lost):
                   # the precision more demonstrations buy (hammering: docs/results.md)
                   # carrot cutting, at 56% on 480 (its failures mostly a count off by one, both ways), the same
-                  per_task={"carrot_cutting": {"noise": 0.005, "demos": 960}, "dual_knife_chopping": {"noise": 0.01},
-                            "egg_beating": {"noise": 0.01, "demos": 960},
-                            "chemical_mixing": {"noise": 0.01, "demos": 960}},
+                  per_task={"carrot_cutting": {"noise": 0.005, "demos": 960, "steps": 28000},
+                            "dual_knife_chopping": {"noise": 0.01, "steps": 28000},
+                            "egg_beating": {"noise": 0.01, "demos": 960, "steps": 28000},
+                            "chemical_mixing": {"noise": 0.01, "demos": 960, "steps": 28000}},
                   method_tasks={"cyclemanip_diffusion": ["bottle_shaking"]},
                   ensemble_candidates=[0.01, -1.0], validation_episodes=16,
                   cyclemanip=["--policy.preset=cpu_state", f"--policy.scheduler_horizon_steps={2 * CPU_STEPS}",
