@@ -28,7 +28,10 @@ def _row(base, info_count: int, action: np.ndarray) -> dict:
     return {"tcp": [ee[0:3].round(4).tolist(), ee[8:11].round(4).tolist()],
             "grip": [round(float(ee[7]), 4), round(float(ee[15]), 4)],
             "grip_cmd": [round(float(action[6]), 4), round(float(action[13]), 4)],
-            "obj": np.asarray(base.object_pose())[:3].round(4).tolist(), "count": int(info_count)}
+            "obj": np.asarray(base.object_pose())[:3].round(4).tolist(), "count": int(info_count),
+            # every body the policy observes (the task's state bodies), by name
+            "bodies": {b: base.wc.data.xpos[base.wc.model.body(b).id].round(4).tolist()
+                       for b in base.cyclic_task.state_bodies}}
 
 
 def policy_episode(ckpt: Path, task: str, seed: int, coeff: float | None) -> tuple[list[dict], dict, int]:
