@@ -45,8 +45,11 @@ def test_demo_generates_every_task_then_runs_the_shipped_policy(tmp_path):
 def test_a_task_without_a_shipped_checkpoint_is_a_clear_error():
     from lerobot_cyclemanip.showcase import checkpoint
 
-    with pytest.raises(FileNotFoundError, match="no trained checkpoint for 'egg_beating'"):
-        checkpoint("egg_beating")
+    # every task ships an object-state checkpoint; two ship a cloud one
+    with pytest.raises(FileNotFoundError, match="no trained checkpoint for 'egg_beating'.*have: .*cpu/egg_beating"):
+        checkpoint("egg_beating", kind="cloud")
+    with pytest.raises(FileNotFoundError, match="no trained checkpoint for 'no_such_task'"):
+        checkpoint("no_such_task")
     assert (checkpoint("bottle_shaking") / "config.json").exists()
     assert (REPO / "checkpoints" / "README.md").exists()
 
@@ -58,7 +61,7 @@ def test_every_shipped_checkpoint_is_listed_with_its_result():
 
     readme = (CHECKPOINTS / "README.md").read_text()
     shipped = sorted(p for p in CHECKPOINTS.glob("*/*") if (p / "model.safetensors").exists())
-    assert len(shipped) >= 6
+    assert len(shipped) >= 10  # all eight tasks from the object state, two from point clouds
     for path in shipped:
         kind, task = path.parent.name, path.name
         assert f"| `{kind}/{task}/` |" in readme, f"{kind}/{task} has no row in checkpoints/README.md"
