@@ -355,5 +355,10 @@ def test_a_presets_per_task_changes_only_that_tasks_data_and_steps():
     assert {t: PRESETS["cpu"].for_task(t).demos
             for t in ("block_hammering", "egg_beating", "chemical_mixing", "carrot_cutting")} == {
         "block_hammering": 480, "egg_beating": 960, "chemical_mixing": 960, "carrot_cutting": 960}
+    # ...and the three that train the whole cosine, which their validation seeds favoured
+    assert {t: PRESETS["cpu"].for_task(t).steps for t in ("block_hammering", "carrot_cutting", "dual_knife_chopping",
+                                                          "egg_beating", "chemical_mixing")} == {
+        "block_hammering": 14000, "carrot_cutting": 14000, "dual_knife_chopping": 28000, "egg_beating": 28000,
+        "chemical_mixing": 28000}
     with pytest.raises(ValueError, match=r"may only change demos, steps, noise, noise_fraction"):
         Preset(demos=1, steps=1, batch_size=1, eval_episodes=1, per_task={"bottle_shaking": {"batch_size": 8}})
