@@ -140,8 +140,8 @@ class CycleManipConfig(DiffusionConfig):
     # m; set: the low-dim key's positions (the features named *_x, *_y, *_z, axes excepted) are divided by this one
     # length instead of each by its own std. Where layouts mirror (a tool left or right of the bowl), a position's
     # x spreads 5-15x wider than its y, so z-scoring each apart leaves a centimetre of x a fifth of a centimetre of
-    # y's input change; traced, the chemical-mixing policy's reach then fell 1-2 cm short of the dropper's x
-    # (toward the mean) while its y was right (docs/results_all_tasks.md).
+    # y's input change. Tried where the chemical-mixing policy's reach fell 1-2 cm short of the dropper's x: no gain
+    # (62.5% against 64.6%, egg beating 43.8% against 54.2%; docs/results_all_tasks.md), so no preset sets it.
     lowdim_position_scale: float | None = None
     history_patch: int = 5  # frames per Transformer token (Conv1d kernel = stride)
     history_d_model: int = 64

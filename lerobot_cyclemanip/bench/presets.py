@@ -204,8 +204,8 @@ PRESETS = {
                   # egg beating and chemical mixing, at 44% and 52% on 480 demonstrations once their frames showed
                   # where the hands go, fail at handling (a whisk slipping out, a bowl brushed, a dropper lost):
                   # the precision more demonstrations buy (hammering: docs/results.md)
-                  # carrot cutting, at 56% on 480 (its failures mostly a count off by one, both ways), the same
-                  # and all of the cosine (28,000 steps) where it did better on the validation seeds: 14,000 left the
+                  # carrot cutting, at 56% on 480 (its failures mostly a count off by one, both ways), the same.
+                  # All of the cosine (28,000 steps) where it did better on the validation seeds: 14,000 left the
                   # policies under-fitted (their grasps fell toward the layouts' middle, training layouts too); carrot
                   # cutting's validation fell with it (100% -> 94%), so it keeps 14,000 (docs/results_all_tasks.md)
                   per_task={"carrot_cutting": {"noise": 0.005, "demos": 960},
