@@ -182,6 +182,19 @@ def test_smoke_bench_writes_results_plots_and_resumes(tmp_path):
     assert refused.returncode != 0 and "carrot_cutting allows at most 8 cycles" in refused.stderr
     assert not (tmp_path / "refused").exists()
 
+    # Rerunning one task and method reuses everything, and the report keeps the folder's other rows.
+    one = subprocess.run([str(BIN / "cyclemanip"), "bench", "--tasks", "block_hammering", "--methods", "act",
+                          "--preset", "smoke", "--out", str(out)], capture_output=True, text=True, env=ENV, timeout=1800)
+    assert one.returncode == 0, one.stderr[-3000:]
+    assert "[bench] training" not in one.stdout and "[bench] evaluating" not in one.stdout
+    assert "latency" not in one.stdout  # both checkpoints unchanged: their efficiency entries are kept
+    kept = json.loads((out / "results.json").read_text())
+    assert [(r["task"], r["method"]) for r in kept] == [("block_hammering", "act"),
+                                                        ("bottle_shaking", "cyclemanip_diffusion")]
+    assert kept[1]["success_rate"] == rows[0]["success_rate"] and kept[1]["outcomes"] == rows[0]["outcomes"]
+    assert set(json.loads((out / "efficiency.json").read_text())) == {"cyclemanip_diffusion", "act"}
+    assert "| method | block_hammering | bottle_shaking | average |" in (out / "results.md").read_text()
+
     # Other settings in the same folder: refused, nothing touched.
     third = subprocess.run([str(BIN / "cyclemanip"), "bench", "--tasks", "bottle_shaking", "--preset", "cpu",
                             "--out", str(out)], capture_output=True, text=True)

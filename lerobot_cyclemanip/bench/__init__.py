@@ -24,7 +24,8 @@ commanded counts cover N = 1..8 evenly. Writes into DIR:
     plots/*.png                      success by N, counted-vs-commanded confusion, loss curves, progress accuracy
 
 Resumable: a finished dataset, training or evaluation is reused; a training cut off mid-way resumes from its
-last checkpoint with `--resume=true`. Presets: `smoke` (minutes; checks the pipeline, asserts nothing about
+last checkpoint with `--resume=true`. The report covers every task and method finished in DIR, not only this
+invocation's: `--tasks X` in a folder that holds other tasks reruns X and keeps their rows. Presets: `smoke` (minutes; checks the pipeline, asserts nothing about
 success), `cpu` (state only, 14k steps of a 28k-step cosine: the issue-11 comparison on 2 cores, see
 docs/results.md for what it costs), `cpu_cloud` (the same from point clouds, what a robot with a depth camera
 has) and its variants (`_noisy`, `_28k`, `_seed1001`, `_progress_weight_0.02`, `_960`, `_per_task`: presets.py

@@ -172,11 +172,13 @@ def _share(preset: Preset, tasks: list[str]) -> str:
 
 
 def write_results(out: Path, tasks: list[str], methods: list[str], preset_name: str, preset: Preset,
-                  efficiency: dict, invocation=None) -> list[dict]:
+                  efficiency: dict, invocation=None, pairs: set[tuple[str, str]] | None = None) -> list[dict]:
+    """results.json / results.md / efficiency.md of the (task, method) pairs in `pairs` (default: every pair of
+    `tasks` x `methods` the preset runs), rows in task-then-method order."""
     rows = []
     for task in tasks:
         for method in methods:
-            if not preset.runs(task, method):
+            if not preset.runs(task, method) or (pairs is not None and (task, method) not in pairs):
                 continue
             own = preset.for_task(task)  # the task's own data and steps (per_task)
             ev = out / "eval" / task / method

@@ -12,7 +12,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from lerobot_cyclemanip.bench.extrapolate import EXTRAPOLATE_DIR, run_extrapolation
-from lerobot_cyclemanip.bench.presets import COST_RANK, EVAL_ONLY, METHODS, PRESETS, Preset, method_flags
+from lerobot_cyclemanip.bench.presets import ALL_TASKS, COST_RANK, EVAL_ONLY, METHODS, PRESETS, Preset, method_flags
 from lerobot_cyclemanip.bench.report import logged_params, plot, training_curve, write_results
 from lerobot_cyclemanip.bench.steps import (
     Invocation,
@@ -51,6 +51,22 @@ def measure_efficiency(out: Path, jobs: list[tuple[str, str]], ckpts: dict, root
             "peak_rss_mb": json.loads(mem_file.read_text())["peak_rss_mb"] if mem_file.exists() else 0.0,
             "select_action_ms": select_action_latency_ms(ckpts[(task, method)], roots[task]), **measured_on}
     return efficiency
+
+
+def earlier_results(out: Path, tasks: list[str], methods: list[str], preset: Preset) -> list[tuple[str, str]]:
+    """The (task, method) pairs an earlier invocation finished in this folder and this one does not run: their
+    final checkpoint and evaluation are there. The report keeps their rows, so that rerunning one task (or one
+    method) in a folder does not drop the others' from results.json and results.md."""
+    found = []
+    for metrics in sorted(out.glob("eval/*/*/cycle_metrics.json")):
+        task, method = metrics.parent.parent.name, metrics.parent.name
+        if (task in tasks and method in methods) or task not in ALL_TASKS or method not in METHODS:
+            continue
+        final = out / "train" / task / method / "checkpoints" / f"{preset.for_task(task).steps:06d}" / "pretrained_model"
+        if preset.runs(task, method) and final.exists():
+            found.append((task, method))
+    # the paper's task order and the methods' order, as `--tasks all` and the method list give them
+    return sorted(found, key=lambda j: (ALL_TASKS.index(j[0]), METHODS.index(j[1])))
 
 
 # Where a task's datasets, trainings and evaluations live in a bench folder (out/<kind>/<task>).
@@ -149,9 +165,16 @@ def run_bench(tasks: list[str], methods: list[str], preset_name: str, out: Path,
     order = sorted(jobs, key=lambda j: -COST_RANK.get(j[1], 0) * preset.for_task(j[0]).steps)
     with ThreadPoolExecutor(max_workers=max(1, preset.parallel)) as pool:
         ckpts = dict(zip(order, pool.map(train_and_evaluate, order), strict=True))
-    efficiency = measure_efficiency(out, jobs, ckpts, roots)
-    rows = write_results(out, tasks, methods, preset_name, preset, efficiency, invocation=invocation)
-    plot(out, tasks, methods, rows)
+    earlier = earlier_results(out, tasks, methods, preset)
+    for task, method in earlier:  # finished: train() only names the final checkpoint
+        roots.setdefault(task, out / "datasets" / task)
+        ckpts[(task, method)] = train(task, method, roots[task], out, preset, device)
+    report_tasks = [*tasks, *dict.fromkeys(t for t, _ in earlier if t not in tasks)]
+    report_methods = [*methods, *dict.fromkeys(m for _, m in earlier if m not in methods)]
+    efficiency = measure_efficiency(out, [*jobs, *earlier], ckpts, roots)
+    rows = write_results(out, report_tasks, report_methods, preset_name, preset, efficiency, invocation=invocation,
+                         pairs={*jobs, *earlier})
+    plot(out, report_tasks, report_methods, rows)
     invocation.finish()
     record_time(out, "run", started)
     print((out / "results.md").read_text())
