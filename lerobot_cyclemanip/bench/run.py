@@ -62,7 +62,8 @@ def earlier_results(out: Path, tasks: list[str], methods: list[str], preset: Pre
         task, method = metrics.parent.parent.name, metrics.parent.name
         if (task in tasks and method in methods) or task not in ALL_TASKS or method not in METHODS:
             continue
-        final = out / "train" / task / method / "checkpoints" / f"{preset.for_task(task).steps:06d}" / "pretrained_model"
+        steps = preset.for_task(task).steps
+        final = out / "train" / task / method / "checkpoints" / f"{steps:06d}" / "pretrained_model"
         if preset.runs(task, method) and final.exists():
             found.append((task, method))
     # the paper's task order and the methods' order, as `--tasks all` and the method list give them
